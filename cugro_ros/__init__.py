@@ -1,0 +1,7 @@
+"""cugro_ros: continual offline RL (CuGRO) as a ROS 2 node suite.
+
+`cugro_ros.core` is ROS-free (tasks, datasets, agents, diffusion, CuGRO); `cugro_ros.nodes`
+holds the thin rclpy nodes that translate between topics and the core.
+"""
+
+__version__ = "0.1.0"

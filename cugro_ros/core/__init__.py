@@ -1,0 +1,1 @@
+"""The ROS-free core: importable and tested without rclpy."""

@@ -1,0 +1,86 @@
+"""What every node shares: topic names, QoS profiles, message <-> array conversion, diagnostics.
+
+Topic names are relative so that `--ros-args -r __ns:=/robot1` and remapping work. The
+interfaces are documented in docs/interfaces.md.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+from cugro_ros.core.tasks import TaskSpec
+from cugro_ros.core.transition import TransitionLayout
+
+# Topic names (relative).
+TASK_TOPIC = "task"                # std_msgs/String, JSON TaskSpec, latched
+OBS_TOPIC = "observation"          # std_msgs/Float64MultiArray, one per step
+ACTION_TOPIC = "action"            # std_msgs/Float64MultiArray commands (ros2_control convention)
+TRANSITION_TOPIC = "transition"    # std_msgs/Float64MultiArray, labelled layout (core/transition.py)
+EPISODE_TOPIC = "episode_return"   # std_msgs/Float64MultiArray [episode, return, length]
+DATASET_TOPIC = "dataset"          # std_msgs/String, JSON announcement of a finished dataset, latched
+CHECKPOINT_TOPIC = "checkpoint"    # std_msgs/String, JSON announcement of a new checkpoint, latched
+
+# Latched: a late joiner gets the last value (task spec, dataset/checkpoint announcements).
+LATCHED_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+# The dataset stream: nothing may be dropped, a deep queue absorbs bursts.
+STREAM_QOS = QoSProfile(
+    depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+)
+# Control loop (observation/action): reliable so lockstep never stalls on a lost message.
+CONTROL_QOS = QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+)
+
+
+def array_msg(values: np.ndarray | list[float], labels: list[tuple[str, int, int]] | None = None) -> Float64MultiArray:
+    """A Float64MultiArray; `labels` are (label, size, stride) triples for `layout.dim`."""
+    msg = Float64MultiArray()
+    if labels:
+        msg.layout.dim = [MultiArrayDimension(label=lab, size=int(size), stride=int(stride))
+                          for lab, size, stride in labels]
+    msg.data = np.asarray(values, dtype=np.float64).ravel().tolist()
+    return msg
+
+
+def transition_msg(layout: TransitionLayout, vector: np.ndarray) -> Float64MultiArray:
+    return array_msg(vector, layout.dims())
+
+
+def parse_transition(msg: Float64MultiArray) -> tuple[TransitionLayout, np.ndarray]:
+    """Layout and flat vector of a received transition; raises ValueError on a malformed one."""
+    layout = TransitionLayout.from_dims([(d.label, d.size, d.stride) for d in msg.layout.dim])
+    vector = np.asarray(msg.data, dtype=np.float64)
+    if vector.shape != (layout.width,):
+        raise ValueError(f"transition has {vector.size} values, its layout says {layout.width}")
+    return layout, vector
+
+
+def task_msg(spec: TaskSpec) -> String:
+    return String(data=spec.to_json())
+
+
+def json_msg(payload: dict[str, Any]) -> String:
+    return String(data=json.dumps(payload, sort_keys=True))
+
+
+def diagnostic_status(node: Node, message: str, values: dict[str, Any], level: int = 0) -> DiagnosticArray:
+    """One DiagnosticStatus named after the node (level 0 OK, 1 WARN, 2 ERROR)."""
+    status = DiagnosticStatus(
+        level=bytes([level]), name=node.get_fully_qualified_name(), message=message,
+        hardware_id=node.get_name(), values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
+    )
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = node.get_clock().now().to_msg()
+    return array

@@ -1,0 +1,34 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "cugro_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="cugro_ros developers",
+    maintainer_email="dev@cugro-ros.invalid",
+    description="ROS 2 node suite for continual offline RL with CuGRO.",
+    license="Apache-2.0",
+    extras_require={"test": ["pytest"]},
+    entry_points={
+        "console_scripts": [
+            "simulator = cugro_ros.nodes.simulator:main",
+            "collector = cugro_ros.nodes.collector:main",
+            "recorder = cugro_ros.nodes.recorder:main",
+            "learner = cugro_ros.nodes.learner:main",
+            "policy = cugro_ros.nodes.policy:main",
+            "cugro = cugro_ros.cli:main",
+        ],
+    },
+)

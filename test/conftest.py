@@ -1,0 +1,34 @@
+"""Session fixtures: every test run keeps DDS on loopback, in a ROS domain of its own.
+
+This runs at import time, before any test module can import rclpy, so no participant is ever
+created with the default (multicast, domain 0) settings.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from cugro_ros.ros_env import isolate_ros_env
+
+isolate_ros_env(keep_domain=False)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+@pytest.fixture(scope="session")
+def ros_domain_id() -> int:
+    return int(os.environ["ROS_DOMAIN_ID"])
+
+
+@pytest.fixture
+def rclpy_context():
+    """A fresh rclpy Context per test; shut down afterwards even if the test fails."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        context.try_shutdown()
