@@ -17,7 +17,18 @@ from cugro_ros.core.transition import TransitionLayout
 
 
 class ActionError(ValueError):
-    """An action was rejected (wrong length, not finite, or out of bounds with clipping off)."""
+    """An action was rejected (wrong length, not finite, or out of bounds with clipping off).
+
+    `reason` is one of ACTION_REJECT_REASONS, so that callers can count rejections by kind.
+    """
+
+    def __init__(self, message: str, reason: str = "invalid"):
+        super().__init__(message)
+        self.reason = reason
+
+
+# The reasons `TaskSimulator.check_action` gives, in the order it checks them.
+ACTION_REJECT_REASONS = ("wrong_length", "not_finite", "out_of_bounds")
 
 
 @dataclass
@@ -46,6 +57,7 @@ class TaskSimulator:
         self.env = make_env(spec)
         self.action_low = self.env.action_space.low.astype(np.float64)
         self.action_high = self.env.action_space.high.astype(np.float64)
+        self.dt = float(self.env.unwrapped.dt)  # simulated seconds per step (frame_skip * timestep)
         self.layout = TransitionLayout(int(np.prod(self.env.observation_space.shape)),
                                        int(np.prod(self.env.action_space.shape)))
         self.seq = 0
@@ -66,14 +78,15 @@ class TaskSimulator:
         """The action as float64, validated; clipped to bounds if `clip_actions`. Raises ActionError."""
         a = np.asarray(action, dtype=np.float64).ravel()
         if a.shape != (self.layout.act_dim,):
-            raise ActionError(f"action has {a.size} values, {self.spec.env_id} takes {self.layout.act_dim}")
+            raise ActionError(f"action has {a.size} values, {self.spec.env_id} takes {self.layout.act_dim}",
+                              "wrong_length")
         if not np.all(np.isfinite(a)):
-            raise ActionError("action contains NaN or inf")
+            raise ActionError("action contains NaN or inf", "not_finite")
         if self.clip_actions:
             return np.clip(a, self.action_low, self.action_high)
         if np.any(a < self.action_low) or np.any(a > self.action_high):
             raise ActionError(f"action {a.tolist()} is outside the bounds [{self.action_low.min()}, "
-                              f"{self.action_high.max()}]")
+                              f"{self.action_high.max()}]", "out_of_bounds")
         return a
 
     def step(self, action) -> Transition:

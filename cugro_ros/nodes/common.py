@@ -42,6 +42,16 @@ CONTROL_QOS = QoSProfile(
     depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
 )
+# Observations: reliable and latched with depth 1, so that an acting node that subscribes after the
+# simulator published the observation it waits on still gets it (DDS replays it once: no duplicate).
+# Compatible with CONTROL_QOS subscribers (they just get no replay).
+OBSERVATION_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+# /clock, as rclcpp::ClockQoS and rclpy's TimeSource subscription: best effort, latest only.
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
+                       history=HistoryPolicy.KEEP_LAST)
 
 
 def array_msg(values: np.ndarray | list[float], labels: list[tuple[str, int, int]] | None = None) -> Float64MultiArray:
