@@ -1,0 +1,101 @@
+"""The two generative models of CuGRO, built on the diffusion pieces (schedule, network, loss, sampler).
+
+- `BehaviorModel`: mu_phi(a | s), a diffusion over actions conditioned on the state (not on the task).
+- `StateModel`: p_varphi(s | k), a diffusion over states conditioned on a one-hot task vector of a fixed
+  size `num_task_slots` (the maximum number of tasks), so the condition size never changes as tasks
+  arrive and a model can be initialised from the previous task's weights.
+
+Both live in the per-task min-max normalised space [-1, 1]; normalisation is the caller's job
+(`cugro_ros.core.normalize.MinMaxNormalizer`). Both are `nn.Module`s: their state_dict holds the
+network (incl. the fixed Fourier features) and nothing else, so they save and load with safetensors.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from cugro_ros.core.diffusion.loss import noise_prediction_loss
+from cugro_ros.core.diffusion.networks import DenseUNet, DenseUNetConfig
+from cugro_ros.core.diffusion.samplers import Solver, sample
+from cugro_ros.core.diffusion.schedule import VPSchedule
+
+NetConfig = DenseUNetConfig | Mapping[str, Any] | None
+
+
+def _make_net(data_dim: int, cond_dim: int, net_config: NetConfig) -> DenseUNet:
+    cfg = DenseUNetConfig.from_any(net_config)
+    return DenseUNet(data_dim, cond_dim, cfg.widths, cfg.embed_dim, cfg.fourier_scale, cfg.fourier_features)
+
+
+class BehaviorModel(nn.Module):
+    """mu_phi(a | s): actions (N, action_dim) given normalised states (N, state_dim)."""
+
+    def __init__(self, state_dim: int, action_dim: int, net_config: NetConfig = None,
+                 schedule: VPSchedule | None = None) -> None:
+        super().__init__()
+        self.state_dim, self.action_dim = int(state_dim), int(action_dim)
+        self.schedule = schedule or VPSchedule()
+        self.net = _make_net(self.action_dim, self.state_dim, net_config)
+
+    def _check(self, name: str, x: Tensor, dim: int) -> None:
+        if x.ndim != 2 or x.shape[1] != dim:
+            raise ValueError(f"BehaviorModel: {name} must be (N, {dim}), got {tuple(x.shape)}")
+
+    def loss(self, states: Tensor, actions: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        self._check("states", states, self.state_dim)
+        self._check("actions", actions, self.action_dim)
+        if states.shape[0] != actions.shape[0]:
+            raise ValueError(f"BehaviorModel.loss: {states.shape[0]} states but {actions.shape[0]} actions")
+        return noise_prediction_loss(self.net, self.schedule, actions, states, generator)
+
+    def sample(self, states: Tensor, steps: int = 15, solver: str | Solver = "dpmpp_2m",
+               generator: torch.Generator | None = None, num_per_state: int = 1, clip: bool = True) -> Tensor:
+        """`num_per_state` actions per state, (B * num_per_state, action_dim); rows i*M .. i*M+M-1 belong to
+        state i. All candidates are solved together: one network call per solver step."""
+        if states.ndim == 1:
+            states = states[None]
+        self._check("states", states, self.state_dim)
+        if num_per_state < 1:
+            raise ValueError(f"BehaviorModel.sample: num_per_state must be >= 1, got {num_per_state}")
+        n = states.shape[0] * num_per_state
+        return sample(self.net, self.schedule, states, n, self.action_dim, solver, steps, generator, clip)
+
+
+class StateModel(nn.Module):
+    """p_varphi(s | k): normalised states (N, state_dim) given the task index k in [0, num_task_slots)."""
+
+    def __init__(self, state_dim: int, num_task_slots: int, net_config: NetConfig = None,
+                 schedule: VPSchedule | None = None) -> None:
+        super().__init__()
+        if num_task_slots < 1:
+            raise ValueError(f"StateModel: num_task_slots must be >= 1, got {num_task_slots}")
+        self.state_dim, self.num_task_slots = int(state_dim), int(num_task_slots)
+        self.schedule = schedule or VPSchedule()
+        self.net = _make_net(self.state_dim, self.num_task_slots, net_config)
+
+    def task_condition(self, task_ids: Tensor | int) -> Tensor:
+        """One-hot task vectors (N, num_task_slots) for task indices (N,) or a single int."""
+        ids = torch.as_tensor(task_ids, dtype=torch.long, device=self.net.out.weight.device).reshape(-1)
+        if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= self.num_task_slots):
+            raise ValueError(f"StateModel: task ids must be in [0, {self.num_task_slots}), got "
+                             f"[{int(ids.min())}, {int(ids.max())}] (raise num_task_slots for more tasks)")
+        return F.one_hot(ids, self.num_task_slots).to(self.net.out.weight.dtype)
+
+    def loss(self, states: Tensor, task_ids: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        if states.ndim != 2 or states.shape[1] != self.state_dim:
+            raise ValueError(f"StateModel: states must be (N, {self.state_dim}), got {tuple(states.shape)}")
+        cond = self.task_condition(task_ids)
+        if cond.shape[0] != states.shape[0]:
+            raise ValueError(f"StateModel.loss: {states.shape[0]} states but {cond.shape[0]} task ids")
+        return noise_prediction_loss(self.net, self.schedule, states, cond, generator)
+
+    def sample(self, task_id: int, n: int, steps: int = 100, solver: str | Solver = "dpm_solver_3",
+               generator: torch.Generator | None = None, clip: bool = True) -> Tensor:
+        """n states of task `task_id`, (n, state_dim), one network call per solver step for all n."""
+        return sample(self.net, self.schedule, self.task_condition(int(task_id)), n, self.state_dim, solver,
+                      steps, generator, clip)
