@@ -7,4 +7,5 @@ its heavy dependencies inside `run` so that `cugro --help` stays fast.
 # Order shown in `cugro --help`. Add a module here to add a subcommand.
 COMMAND_MODULES = [
     "tasks",
+    "collect",
 ]

@@ -1,0 +1,58 @@
+"""Off-policy agents that collect the behavior data (appendix B): SAC (Table 3) and TD3 (Table 4)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, fields
+from typing import Any
+
+from cugro_ros.core.agents.loop import Agent, AgentLoop, LoopStats
+from cugro_ros.core.agents.replay import Batch, ReplayBuffer
+from cugro_ros.core.agents.sac import SAC, SACConfig
+from cugro_ros.core.agents.td3 import TD3, TD3Config
+
+AGENTS: dict[str, tuple[type, type]] = {"sac": (SAC, SACConfig), "td3": (TD3, TD3Config)}
+
+# The paper's choice per domain: TD3 for HalfCheetah-Vel ("more stable"), SAC for the others.
+DEFAULT_AGENT = {"halfcheetah_vel": "td3"}
+
+
+def default_agent(family: str) -> str:
+    return DEFAULT_AGENT.get(family, "sac")
+
+
+def resolve_agent(kind: str, family: str) -> str:
+    """`auto` -> the family's default; otherwise a known agent kind (raises ValueError)."""
+    kind = default_agent(family) if kind == "auto" else kind
+    if kind not in AGENTS:
+        raise ValueError(f"unknown agent '{kind}'; known: auto, {', '.join(sorted(AGENTS))}")
+    return kind
+
+
+def make_config(kind: str, overrides: dict[str, Any] | None = None, where: str = "agent config"):
+    """The agent's hyperparameter dataclass with `overrides` applied (unknown keys raise ValueError)."""
+    config_cls = AGENTS[kind][1]
+    overrides = dict(overrides or {})
+    known = {f.name for f in fields(config_cls)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"{where}: unknown {kind} hyperparameter(s) {unknown}; known: {sorted(known)}")
+    try:
+        return config_cls(**overrides)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: bad {kind} hyperparameters {overrides}: {exc}") from exc
+
+
+def make_agent(kind: str, obs_dim: int, act_dim: int, action_low, action_high, config=None, seed: int = 0):
+    agent_cls, config_cls = AGENTS[kind]
+    return agent_cls(obs_dim, act_dim, action_low, action_high, config or config_cls(), seed=seed)
+
+
+def config_dict(config) -> dict[str, Any]:
+    """JSON-friendly hyperparameters (tuples become lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}
+
+
+__all__ = [
+    "AGENTS", "Agent", "AgentLoop", "Batch", "LoopStats", "ReplayBuffer", "SAC", "SACConfig", "TD3", "TD3Config",
+    "config_dict", "default_agent", "make_agent", "make_config", "resolve_agent",
+]

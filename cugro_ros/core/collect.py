@@ -1,0 +1,404 @@
+"""Behavior-data collection (appendix B): train an agent from scratch on a task, keep its whole stream.
+
+The dataset of a task is every transition its agent generated over its lifetime, in order
+(uniform-random warm-up steps included), plus two reference returns for normalising scores:
+
+- `behavior_return`: the trained agent's deterministic policy, mean over `eval_episodes`
+  episodes on a separate `TaskSimulator` seeded with `eval_seed` (episode e uses eval_seed + e);
+- `random_return`: a uniform-random policy on the same episode seeds.
+
+`collect_task` is the in-process path; the collector node drives the same `AgentLoop` over
+topics and finishes with the same `finish_dataset`. Step budgets and hyperparameters come from
+profiles `config/collect_<name>.yaml` (see docs/collection.md).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from cugro_ros.core.agents import AgentLoop, make_agent, make_config, resolve_agent
+from cugro_ros.core.agents import config_dict as agent_config_dict
+from cugro_ros.core.data import Dataset, DatasetError
+from cugro_ros.core.simulation import TaskSimulator
+from cugro_ros.core.tasks import TaskSpec
+
+PROFILE_PREFIX = "collect_"
+PROFILE_DIRS = (Path(__file__).resolve().parents[2] / "config",)
+
+
+class ConfigError(ValueError):
+    """A collection profile is invalid; the message names the file and the field."""
+
+
+@dataclass
+class CollectConfig:
+    steps: int = 25_000            # environment steps per task = dataset size (paper: 1M)
+    warmup_steps: int = 5_000      # uniform-random actions, no updates, for the first N steps
+    agent: str = "auto"            # auto: td3 for halfcheetah_vel, sac for the other families (paper)
+    updates_per_step: int = 1      # gradient updates per env step once past warm-up
+    eval_episodes: int = 10        # episodes for behavior_return / random_return
+    eval_seed: int = 1_000_000     # episode e of the evaluation is reset with eval_seed + e
+    sac: dict[str, Any] = field(default_factory=dict)  # SACConfig overrides
+    td3: dict[str, Any] = field(default_factory=dict)  # TD3Config overrides
+    name: str = "custom"           # profile name, recorded in the metadata
+
+    def validate(self, where: str = "collect config") -> CollectConfig:
+        for name in ("steps", "warmup_steps", "updates_per_step", "eval_episodes", "eval_seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{where}: '{name}' must be an integer, got {value!r}")
+        if self.steps < 1:
+            raise ConfigError(f"{where}: 'steps' must be >= 1, got {self.steps}")
+        for name in ("warmup_steps", "updates_per_step", "eval_seed"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{where}: '{name}' must be >= 0, got {getattr(self, name)}")
+        if self.eval_episodes < 1:
+            raise ConfigError(f"{where}: 'eval_episodes' must be >= 1, got {self.eval_episodes}")
+        if not isinstance(self.name, str):
+            raise ConfigError(f"{where}: 'name' must be a string, got {self.name!r}")
+        if self.agent != "auto" and self.agent not in ("sac", "td3"):
+            raise ConfigError(f"{where}: 'agent' must be auto, sac or td3, got {self.agent!r}")
+        for kind in ("sac", "td3"):
+            if not isinstance(getattr(self, kind), dict):
+                raise ConfigError(f"{where}: '{kind}' must be a mapping of hyperparameters")
+            try:
+                make_config(kind, getattr(self, kind), where=f"{where}: '{kind}'")
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
+        return self
+
+    def replace(self, **changes: Any) -> CollectConfig:
+        """A copy with `changes` (None values ignored), validated."""
+        data = asdict(self)
+        data.update({k: v for k, v in changes.items() if v is not None})
+        return CollectConfig(**data).validate()
+
+    def agent_setup(self, family: str):
+        """(agent kind, hyperparameter dataclass) for a task of `family`."""
+        kind = resolve_agent(self.agent, family)
+        return kind, make_config(kind, getattr(self, kind))
+
+
+def config_from_dict(data: Any, where: str) -> CollectConfig:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: a collection profile must be a mapping, got {type(data).__name__}")
+    known = {f.name for f in fields(CollectConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown field(s) {unknown}; known: {sorted(known)}")
+    data = {k: ({} if k in ("sac", "td3") and v is None else v) for k, v in data.items()}  # `sac:` left empty
+    return CollectConfig(**data).validate(where)
+
+
+def profile_path(profile: str | os.PathLike) -> Path:
+    """A profile name (`cpu` -> config/collect_cpu.yaml, also the installed share/ copy) or a YAML path."""
+    path = Path(profile)
+    if path.suffix in (".yaml", ".yml") or os.sep in str(profile):
+        if not path.is_file():
+            raise ConfigError(f"collection profile file {path} does not exist")
+        return path
+    name = f"{PROFILE_PREFIX}{profile}.yaml"
+    candidates = [*PROFILE_DIRS, *_installed_config_dirs()]
+    for directory in candidates:
+        if (directory / name).is_file():
+            return directory / name
+    known = sorted({p.stem[len(PROFILE_PREFIX):] for d in candidates for p in d.glob(f"{PROFILE_PREFIX}*.yaml")})
+    raise ConfigError(f"no collection profile '{profile}' ({name}) in {[str(d) for d in candidates]}; known: {known}")
+
+
+def _installed_config_dirs() -> list[Path]:
+    """share/cugro_ros/config of the colcon/apt install, when the ament index can find one."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return [Path(get_package_share_directory("cugro_ros")) / "config"]
+    except (ImportError, LookupError, OSError, ValueError):
+        return []
+
+
+def load_profile(profile: str | os.PathLike) -> CollectConfig:
+    import yaml
+
+    path = profile_path(profile)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"collection profile {path} is not valid YAML: {exc}") from exc
+    if isinstance(data, dict) and "name" not in data:
+        data = {**data, "name": path.stem.removeprefix(PROFILE_PREFIX)}
+    return config_from_dict(data, where=str(path))
+
+
+def task_seed(base_seed: int, index: int) -> int:
+    """The seed of task `index` in a run with `base_seed`: its simulator's and its agent's.
+
+    Spaced by 100k so that episode seeds (seed + episode) never overlap between tasks.
+    """
+    return base_seed + 100_000 * index
+
+
+# --------------------------------------------------------------------------------------------
+# The agent loop of one task, and its evaluation
+
+
+def build_loop(spec: TaskSpec, config: CollectConfig, seed: int, obs_dim: int, act_dim: int,
+               action_low, action_high) -> AgentLoop:
+    kind, agent_config = config.agent_setup(spec.family)
+    agent = make_agent(kind, obs_dim, act_dim, action_low, action_high, agent_config, seed=seed)
+    return AgentLoop(agent, obs_dim, act_dim, action_low, action_high, warmup_steps=config.warmup_steps,
+                     batch_size=agent_config.batch_size, seed=seed, updates_per_step=config.updates_per_step,
+                     capacity=config.steps)
+
+
+def build_loop_for(spec: TaskSpec, config: CollectConfig, seed: int) -> AgentLoop:
+    """`build_loop` with the dimensions and bounds read from a `TaskSimulator` of `spec`."""
+    sim = TaskSimulator(spec, seed=seed)
+    try:
+        return build_loop(spec, config, seed, sim.layout.obs_dim, sim.layout.act_dim, sim.action_low,
+                          sim.action_high)
+    finally:
+        sim.close()
+
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def evaluate_returns(spec: TaskSpec, policy: Policy, episodes: int, seed: int) -> list[float]:
+    """Returns of `episodes` full episodes of `policy` on a fresh simulator (episode e: seed + e)."""
+    sim = TaskSimulator(spec, seed=seed)
+    returns: list[float] = []
+    try:
+        while len(returns) < episodes:
+            t = sim.step(policy(sim.obs))
+            if t.done:
+                returns.append(t.episode_return)
+    finally:
+        sim.close()
+    return returns
+
+
+def uniform_policy(action_low, action_high, seed: int) -> Policy:
+    """Actions drawn uniformly in the bounds, from `np.random.default_rng(seed)`."""
+    rng = np.random.default_rng(seed)
+    return lambda obs: rng.uniform(action_low, action_high)
+
+
+def finish_dataset(spec: TaskSpec, loop: AgentLoop, config: CollectConfig, seed: int, wall_time_s: float,
+                   source: str, extra: dict[str, Any] | None = None) -> Dataset:
+    """Evaluate the trained agent and a random policy, and wrap the loop's replay stream as a Dataset."""
+    behavior = evaluate_returns(spec, lambda o: loop.agent.act(o, deterministic=True), config.eval_episodes,
+                                config.eval_seed)
+    random = evaluate_returns(spec, uniform_policy(loop.action_low, loop.action_high, config.eval_seed),
+                              config.eval_episodes, config.eval_seed)
+    kind, agent_config = config.agent_setup(spec.family)
+    arrays = loop.buffer.arrays()
+    metadata = {
+        "source": source,
+        "profile": config.name,
+        "agent": kind,
+        "hyperparameters": agent_config_dict(agent_config),
+        "steps": loop.steps,
+        "warmup_steps": config.warmup_steps,
+        "updates": loop.stats.updates,
+        "updates_per_step": config.updates_per_step,
+        "seed": seed,
+        "episodes": loop.stats.episodes,
+        "eval_episodes": config.eval_episodes,
+        "eval_seed": config.eval_seed,
+        "behavior_returns": behavior,
+        "random_returns": random,
+        "train_last_episode_return": loop.stats.last_episode_return,
+        "wall_time_s": wall_time_s,
+        **(extra or {}),
+    }
+    return Dataset(spec=spec, obs=arrays["obs"], actions=arrays["actions"], rewards=arrays["rewards"],
+                   next_obs=arrays["next_obs"], terminated=arrays["terminated"], truncated=arrays["truncated"],
+                   episode=arrays["episode"], step=arrays["step"], behavior_return=float(np.mean(behavior)),
+                   random_return=float(np.mean(random)), metadata=metadata)
+
+
+# --------------------------------------------------------------------------------------------
+# Progress
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    seconds = int(seconds)
+    return f"{seconds // 3600}h{seconds // 60 % 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
+
+
+class Progress:
+    """A tqdm bar on a terminal, otherwise a log line every `every_s` seconds: steps/s, episode return, ETA.
+
+    The rate is measured over the last interval, so the ETA follows the slower update phase
+    rather than the fast warm-up.
+    """
+
+    def __init__(self, total: int, label: str, stream: TextIO | None = None, every_s: float = 10.0,
+                 bar: bool | None = None):
+        self.total, self.label, self.every_s = total, label, every_s
+        self.stream = stream or sys.stderr
+        use_bar = self.stream.isatty() if bar is None else bar
+        self.bar = None
+        if use_bar:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=label, unit="step", file=self.stream, dynamic_ncols=True)
+        self.started = self.last_time = time.perf_counter()
+        self.last_steps = 0
+
+    def update(self, loop: AgentLoop) -> None:
+        now = time.perf_counter()
+        steps = loop.steps
+        if self.bar is not None:
+            self.bar.update(steps - self.bar.n)
+        if now - self.last_time < (1.0 if self.bar is not None else self.every_s) and steps < self.total:
+            return
+        rate = (steps - self.last_steps) / max(now - self.last_time, 1e-9)
+        self.last_time, self.last_steps = now, steps
+        s = loop.stats
+        if self.bar is not None:
+            self.bar.set_postfix(ep_return=f"{s.last_episode_return:.1f}", updates=s.updates, refresh=False)
+            return
+        eta = (self.total - steps) / rate if rate > 0 else float("inf")
+        print(f"[{self.label}] {steps}/{self.total} steps ({100.0 * steps / self.total:.0f}%), {rate:.0f} steps/s, "
+              f"{s.updates} updates, last episode return {s.last_episode_return:.1f}, ETA {_duration(eta)}",
+              file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# --------------------------------------------------------------------------------------------
+# In-process collection
+
+
+def collect_task(spec: TaskSpec, config: CollectConfig, seed: int, progress: bool | Progress = False) -> Dataset:
+    """Train an agent from scratch for `config.steps` steps on `spec`; its whole stream is the dataset."""
+    started = time.perf_counter()
+    sim = TaskSimulator(spec, seed=seed)
+    loop = build_loop(spec, config, seed, sim.layout.obs_dim, sim.layout.act_dim, sim.action_low, sim.action_high)
+    bar = progress if isinstance(progress, Progress) else None
+    if progress is True:
+        bar = Progress(config.steps, spec.describe())
+    try:
+        for _ in range(config.steps):
+            loop.observe(sim.step(loop.act(sim.obs)))
+            if bar is not None:
+                bar.update(loop)
+    finally:
+        sim.close()
+        if bar is not None:
+            bar.close()
+    return finish_dataset(spec, loop, config, seed, time.perf_counter() - started, source="cugro collect")
+
+
+# --------------------------------------------------------------------------------------------
+# Files: the single place that decides the dataset file format
+
+
+def save_dataset(dataset: Dataset, out_dir: str | os.PathLike) -> Path:
+    """Write `dataset` into `out_dir` as `<family>_task<index>.npz`; returns the file's path.
+
+    `.npz` until the MCAP dataset writer (cugro_ros/core/data/mcap_io.py) lands: switching is
+    this function's body only.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{dataset.spec.family}_task{dataset.spec.index:02d}.npz"
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(
+        tmp, obs=dataset.obs, actions=dataset.actions, rewards=dataset.rewards, next_obs=dataset.next_obs,
+        terminated=dataset.terminated, truncated=dataset.truncated, episode=dataset.episode, step=dataset.step,
+        behavior_return=np.float64(dataset.behavior_return), random_return=np.float64(dataset.random_return),
+        spec=np.array(dataset.spec.to_json()), metadata=np.array(json.dumps(dataset.metadata, sort_keys=True)),
+    )
+    tmp.replace(path)  # never leave a half-written file under the final name
+    return path
+
+
+_NPZ_ARRAYS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "step")
+
+
+def load_npz_dataset(path: str | os.PathLike) -> Dataset:
+    """Read a file written by `save_dataset` (no pickle); errors name the file and the field."""
+    path = Path(path)
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path}: not a readable .npz dataset: {exc}") from exc
+    with archive:
+        missing = [k for k in (*_NPZ_ARRAYS, "spec", "metadata", "behavior_return", "random_return")
+                   if k not in archive.files]
+        if missing:
+            raise DatasetError(f"{path}: missing field(s) {missing}")
+        try:
+            spec = TaskSpec.from_json(str(archive["spec"]))
+            metadata = json.loads(str(archive["metadata"]))
+        except ValueError as exc:
+            raise DatasetError(f"{path}: field 'spec'/'metadata' is invalid: {exc}") from exc
+        arrays = {k: archive[k] for k in _NPZ_ARRAYS}
+        try:
+            return Dataset(spec=spec, **arrays, behavior_return=float(archive["behavior_return"]),
+                           random_return=float(archive["random_return"]), metadata=metadata)
+        except DatasetError as exc:
+            raise DatasetError(f"{path}: {exc}") from exc
+
+
+# --------------------------------------------------------------------------------------------
+# Several tasks, optionally in parallel processes
+
+
+def _collect_job(spec_json: str, config: dict[str, Any], seed: int, out_dir: str, show_bar: bool) -> dict[str, Any]:
+    import torch
+
+    torch.set_num_threads(1)
+    spec = TaskSpec.from_json(spec_json)
+    dataset = collect_task(spec, CollectConfig(**config), seed,
+                           progress=Progress(config["steps"], spec.describe(), bar=show_bar))
+    path = save_dataset(dataset, out_dir)
+    return {"path": str(path), "task": spec.describe(), "transitions": len(dataset), "agent": dataset.metadata["agent"],
+            "behavior_return": dataset.behavior_return, "random_return": dataset.random_return,
+            "wall_time_s": dataset.metadata["wall_time_s"]}
+
+
+def collect_tasks(specs: Sequence[TaskSpec], config: CollectConfig, base_seed: int, out_dir: str | os.PathLike,
+                  jobs: int = 1, on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Collect every task (seed `task_seed(base_seed, spec.index)`) into `out_dir`; one file per task.
+
+    `jobs > 1` runs tasks in that many spawned processes with one torch thread each.
+    """
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    config.validate()
+    args = [(s.to_json(), asdict(config), task_seed(base_seed, s.index), str(out_dir)) for s in specs]
+    results: list[dict[str, Any]] = []
+    if jobs == 1:
+        for a in args:
+            results.append(_collect_job(*a, show_bar=sys.stderr.isatty()))
+            if on_done:
+                on_done(results[-1])
+        return results
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_collect_job, *a, False) for a in args]
+        for future in futures:
+            results.append(future.result())
+            if on_done:
+                on_done(results[-1])
+    return results
