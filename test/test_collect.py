@@ -110,10 +110,11 @@ def test_sac_families_and_parallel_jobs_match_in_process(tmp_path):
     assert [r["agent"] for r in results] == ["sac", "sac"]
     for spec, result in zip(specs, results, strict=True):
         from_file = load_npz_dataset(result["path"])
-        direct = collect_task(spec, config, seed=task_seed(3, spec.index))
+        direct = collect_task(spec, config, seed=3)
         np.testing.assert_array_equal(from_file.actions, direct.actions)
         np.testing.assert_array_equal(from_file.rewards, direct.rewards)
-        assert from_file.spec == spec and from_file.metadata["seed"] == 3 + 100_000 * spec.index
+        assert from_file.spec == spec and from_file.metadata["seed"] == 3
+        assert from_file.metadata["agent_seed"] == task_seed(3, spec.index) == 3 + 100_000 * spec.index
 
 
 def test_cli_collect_writes_one_file_per_task(tmp_path, capsys):

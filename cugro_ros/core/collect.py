@@ -144,9 +144,11 @@ def load_profile(profile: str | os.PathLike) -> CollectConfig:
 
 
 def task_seed(base_seed: int, index: int) -> int:
-    """The seed of task `index` in a run with `base_seed`: its simulator's and its agent's.
+    """The agent's seed for task `index` of a run with `base_seed` (network init, noise, minibatches).
 
-    Spaced by 100k so that episode seeds (seed + episode) never overlap between tasks.
+    The env is seeded with `base_seed` itself for every task (episode e is reset with base_seed + e),
+    as the simulator node does with its `seed` parameter: a collector node and a simulator node
+    both given seed S produce exactly the stream of `collect_task(spec, config, S)`.
     """
     return base_seed + 100_000 * index
 
@@ -164,12 +166,12 @@ def build_loop(spec: TaskSpec, config: CollectConfig, seed: int, obs_dim: int, a
                      capacity=config.steps)
 
 
-def build_loop_for(spec: TaskSpec, config: CollectConfig, seed: int) -> AgentLoop:
-    """`build_loop` with the dimensions and bounds read from a `TaskSimulator` of `spec`."""
-    sim = TaskSimulator(spec, seed=seed)
+def build_loop_for(spec: TaskSpec, config: CollectConfig, base_seed: int) -> AgentLoop:
+    """The loop of task `spec` in a run with `base_seed`, dimensions and bounds read from its env."""
+    sim = TaskSimulator(spec, seed=base_seed)
     try:
-        return build_loop(spec, config, seed, sim.layout.obs_dim, sim.layout.act_dim, sim.action_low,
-                          sim.action_high)
+        return build_loop(spec, config, task_seed(base_seed, spec.index), sim.layout.obs_dim, sim.layout.act_dim,
+                          sim.action_low, sim.action_high)
     finally:
         sim.close()
 
@@ -199,6 +201,7 @@ def uniform_policy(action_low, action_high, seed: int) -> Policy:
 
 def finish_dataset(spec: TaskSpec, loop: AgentLoop, config: CollectConfig, seed: int, wall_time_s: float,
                    source: str, extra: dict[str, Any] | None = None) -> Dataset:
+    """`seed` is the run's base seed (the agent's is `task_seed(seed, spec.index)`)."""
     """Evaluate the trained agent and a random policy, and wrap the loop's replay stream as a Dataset."""
     behavior = evaluate_returns(spec, lambda o: loop.agent.act(o, deterministic=True), config.eval_episodes,
                                 config.eval_seed)
@@ -216,6 +219,7 @@ def finish_dataset(spec: TaskSpec, loop: AgentLoop, config: CollectConfig, seed:
         "updates": loop.stats.updates,
         "updates_per_step": config.updates_per_step,
         "seed": seed,
+        "agent_seed": task_seed(seed, spec.index),
         "episodes": loop.stats.episodes,
         "eval_episodes": config.eval_episodes,
         "eval_seed": config.eval_seed,
@@ -250,10 +254,11 @@ class Progress:
     """
 
     def __init__(self, total: int, label: str, stream: TextIO | None = None, every_s: float = 10.0,
-                 bar: bool | None = None):
+                 bar: bool | None = None, sink: Callable[[str], None] | None = None):
         self.total, self.label, self.every_s = total, label, every_s
         self.stream = stream or sys.stderr
-        use_bar = self.stream.isatty() if bar is None else bar
+        self.sink = sink or (lambda line: print(line, file=self.stream, flush=True))
+        use_bar = (self.stream.isatty() and sink is None) if bar is None else bar
         self.bar = None
         if use_bar:
             from tqdm import tqdm
@@ -276,9 +281,9 @@ class Progress:
             self.bar.set_postfix(ep_return=f"{s.last_episode_return:.1f}", updates=s.updates, refresh=False)
             return
         eta = (self.total - steps) / rate if rate > 0 else float("inf")
-        print(f"[{self.label}] {steps}/{self.total} steps ({100.0 * steps / self.total:.0f}%), {rate:.0f} steps/s, "
-              f"{s.updates} updates, last episode return {s.last_episode_return:.1f}, ETA {_duration(eta)}",
-              file=self.stream, flush=True)
+        self.sink(f"[{self.label}] {steps}/{self.total} steps ({100.0 * steps / self.total:.0f}%), {rate:.0f} "
+                  f"steps/s, {s.updates} updates, last episode return {s.last_episode_return:.1f}, "
+                  f"ETA {_duration(eta)}")
 
     def close(self) -> None:
         if self.bar is not None:
@@ -290,10 +295,14 @@ class Progress:
 
 
 def collect_task(spec: TaskSpec, config: CollectConfig, seed: int, progress: bool | Progress = False) -> Dataset:
-    """Train an agent from scratch for `config.steps` steps on `spec`; its whole stream is the dataset."""
+    """Train an agent from scratch for `config.steps` steps on `spec`; its whole stream is the dataset.
+
+    The env is seeded with `seed`, the agent with `task_seed(seed, spec.index)`.
+    """
     started = time.perf_counter()
     sim = TaskSimulator(spec, seed=seed)
-    loop = build_loop(spec, config, seed, sim.layout.obs_dim, sim.layout.act_dim, sim.action_low, sim.action_high)
+    loop = build_loop(spec, config, task_seed(seed, spec.index), sim.layout.obs_dim, sim.layout.act_dim,
+                      sim.action_low, sim.action_high)
     bar = progress if isinstance(progress, Progress) else None
     if progress is True:
         bar = Progress(config.steps, spec.describe())
@@ -380,14 +389,14 @@ def _collect_job(spec_json: str, config: dict[str, Any], seed: int, out_dir: str
 
 def collect_tasks(specs: Sequence[TaskSpec], config: CollectConfig, base_seed: int, out_dir: str | os.PathLike,
                   jobs: int = 1, on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Collect every task (seed `task_seed(base_seed, spec.index)`) into `out_dir`; one file per task.
+    """Collect every task (env seed `base_seed`, agent seed `task_seed(base_seed, index)`) into `out_dir`.
 
     `jobs > 1` runs tasks in that many spawned processes with one torch thread each.
     """
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     config.validate()
-    args = [(s.to_json(), asdict(config), task_seed(base_seed, s.index), str(out_dir)) for s in specs]
+    args = [(s.to_json(), asdict(config), base_seed, str(out_dir)) for s in specs]
     results: list[dict[str, Any]] = []
     if jobs == 1:
         for a in args:
