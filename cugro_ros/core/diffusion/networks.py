@@ -139,6 +139,10 @@ class DenseUNet(nn.Module):
         # all blocks' P_t (resp. P_c) in one Linear: per-block embedding = a slice of its output
         self.time_proj = nn.Linear(embed_dim, sum(self._emb_sizes))
         self.cond_proj = nn.Linear(embed_dim, sum(self._emb_sizes))
+        # P_t(e_t) for the scalar times of sampling plans, reused across sampling runs; dropped as soon as
+        # any time-path tensor is modified (optimizer step, load_state_dict: version bump) or replaced.
+        self._time_cache: dict[float, Tensor] = {}
+        self._time_cache_key: tuple = ()
 
     # -- the two halves of the per-block embedding -------------------------------------------
     def condition_projection(self, cond: Tensor) -> Tensor:
@@ -180,10 +184,31 @@ class DenseUNet(nn.Module):
         c = self.condition_projection(cond)
         if repeat > 1 and c.shape[0] > 1:
             c = c.repeat_interleave(repeat, dim=0)
-        weight = self.time_proj.weight
 
         def eps_fn(x: Tensor, t: float) -> Tensor:
-            t_row = torch.full((1,), float(t), dtype=weight.dtype, device=weight.device)
-            return self._run(x, self.time_projection(t_row) + c)
+            return self._run(x, self.scalar_time_projection(t) + c)
 
         return eps_fn
+
+    def _time_state(self) -> tuple:
+        tensors = [*self.time_embed.parameters(), *self.time_embed.buffers(), *self.time_proj.parameters()]
+        return tuple((p.data_ptr(), p._version, p.dtype) for p in tensors)
+
+    def scalar_time_projection(self, t: float, cache_size: int = 2048) -> Tensor:
+        """P_t(e_t) for one time, (1, sum widths). Without autograd the result is cached per t (a sampling
+        plan uses the same times on every call) and the cache is invalidated whenever a parameter of the
+        time path changes (in-place updates bump the tensor version) or is replaced."""
+        weight = self.time_proj.weight
+        if torch.is_grad_enabled():
+            return self.time_projection(torch.full((1,), float(t), dtype=weight.dtype, device=weight.device))
+        state = self._time_state()
+        if state != self._time_cache_key:
+            self._time_cache.clear()
+            self._time_cache_key = state
+        proj = self._time_cache.get(t)
+        if proj is None:
+            proj = self.time_projection(torch.full((1,), float(t), dtype=weight.dtype, device=weight.device))
+            if len(self._time_cache) >= cache_size:
+                self._time_cache.clear()
+            self._time_cache[t] = proj
+        return proj
