@@ -1,9 +1,17 @@
-"""`cugro collect`: train a behavior agent per task in process and save each task's replay stream."""
+"""`cugro collect`: train a behavior agent per task and save each task's replay stream.
+
+`--transport inprocess` (default) steps a `TaskSimulator` in this process (`--jobs` tasks in
+parallel); `--transport ros` starts the colcon-installed `simulator` and `collector` nodes as
+subprocesses in a ROS domain of their own and lets them collect the sequence over topics.
+"""
 
 from __future__ import annotations
 
 import argparse
+import signal
+import subprocess
 import sys
+from pathlib import Path
 
 NAME = "collect"
 HELP = "collect behavior datasets in process: one SAC/TD3 agent trained from scratch per task"
@@ -25,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup-steps", type=int, default=None, help="override the profile's warm-up steps")
     parser.add_argument("--agent", choices=["auto", "sac", "td3"], default=None,
                         help="override the agent (auto: td3 for halfcheetah_vel, sac otherwise)")
+    parser.add_argument("--transport", choices=["inprocess", "ros"], default="inprocess",
+                        help="inprocess: step the env here; ros: run the simulator and collector nodes "
+                        "(install/cugro_ros/lib/cugro_ros, source install/setup.bash first) over topics")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,8 +57,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"cugro collect: {exc}", file=sys.stderr)
         return 2
     print(f"collecting {len(specs)} {family.name} task(s), profile '{config.name}': {config.steps} steps each "
-          f"({config.warmup_steps} warm-up), agent {config.agent}, seed {args.seed}, jobs {args.jobs} -> {args.out}",
+          f"({config.warmup_steps} warm-up), agent {config.agent}, seed {args.seed}, {args.transport}"
+          f"{f', jobs {args.jobs}' if args.transport == 'inprocess' else ''} -> {args.out}",
           file=sys.stderr, flush=True)
+    if args.transport == "ros":
+        if args.jobs != 1:
+            print("cugro collect: --jobs applies to --transport inprocess only", file=sys.stderr)
+            return 2
+        return collect_over_ros(args, config, len(specs))
 
     def report(result: dict) -> None:
         print(f"{result['task']}: {result['transitions']} transitions ({result['agent']}), behavior return "
@@ -56,3 +73,64 @@ def run(args: argparse.Namespace) -> int:
 
     collect_tasks(specs, config, args.seed, args.out, jobs=args.jobs, on_done=report)
     return 0
+
+
+def _node_executables() -> Path:
+    """install/cugro_ros/lib/cugro_ros, found through the ament index (or next to the source tree)."""
+    try:
+        from ament_index_python.packages import get_package_prefix
+
+        directory = Path(get_package_prefix("cugro_ros")) / "lib" / "cugro_ros"
+    except (ImportError, LookupError, OSError, ValueError):
+        directory = Path(__file__).resolve().parents[2] / "install" / "cugro_ros" / "lib" / "cugro_ros"
+    for name in ("simulator", "collector"):
+        if not (directory / name).exists():
+            raise FileNotFoundError(f"{directory / name} is missing: build with `bash scripts/setup.sh` "
+                                    "(colcon) and source install/setup.bash")
+    return directory
+
+
+def collect_over_ros(args: argparse.Namespace, config, num_tasks: int) -> int:
+    """Run the simulator and collector nodes as subprocesses until the collector has done every task."""
+    from cugro_ros.core.collect import profile_path
+    from cugro_ros.ros_env import isolate_ros_env
+
+    env = isolate_ros_env()  # loopback discovery and a claimed domain, inherited by both nodes
+    try:
+        bin_dir = _node_executables()
+    except FileNotFoundError as exc:
+        print(f"cugro collect: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out).resolve()
+    profile = str(profile_path(args.profile).resolve())
+    sim_params = {"family": args.family, "num_tasks": num_tasks, "horizon": args.horizon, "seed": args.seed,
+                  "sample_seed": -1 if args.sample_seed is None else args.sample_seed}
+    collector_params = {"profile": profile, "steps_per_task": config.steps, "warmup_steps": config.warmup_steps,
+                        "agent": config.agent, "seed": args.seed, "output_dir": str(out), "max_tasks": num_tasks,
+                        "exit_when_done": True}
+
+    def command(name: str, params: dict) -> list[str]:
+        values = [f"{k}:={str(v).lower() if isinstance(v, bool) else v}" for k, v in params.items()]
+        return [str(bin_dir / name), "--ros-args", *[x for v in values for x in ("-p", v)]]
+
+    print(f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
+          f": {bin_dir}/simulator + collector", file=sys.stderr, flush=True)
+    simulator = subprocess.Popen(command("simulator", sim_params), env=env)
+    collector = subprocess.Popen(command("collector", collector_params), env=env)
+    try:
+        rc = collector.wait()
+    except KeyboardInterrupt:
+        collector.send_signal(signal.SIGINT)
+        rc = collector.wait()
+    finally:
+        if simulator.poll() is None:
+            simulator.send_signal(signal.SIGINT)
+        try:
+            simulator.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            simulator.kill()
+            simulator.wait()
+    files = sorted(out.glob("*")) if out.is_dir() else []
+    print(f"collector exited with {rc}; {len(files)} file(s) in {out}" + "".join(f"\n  {f}" for f in files),
+          file=sys.stderr, flush=True)
+    return rc

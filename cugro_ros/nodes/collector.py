@@ -1,0 +1,434 @@
+"""The `collector` node: a SAC/TD3 behavior agent that learns while it acts in the simulator node.
+
+    ros2 run cugro_ros collector --ros-args -p profile:=cpu -p seed:=0 -p output_dir:=runs/datasets
+
+In lockstep with the simulator, over its topics (names relative, see docs/interfaces.md):
+
+- `task` (std_msgs/String, latched): a new spec starts a fresh agent (`core.collect.build_loop_for`);
+- `observation` (Float64MultiArray): answered with one action on `action` from the agent
+  (uniform random during warm-up), but only once the transition of the previous action is in,
+  so the agent acts exactly as in `cugro collect` (observe, update, then act);
+- `transition` (labelled Float64MultiArray): parsed with `common.parse_transition` and handed
+  to `AgentLoop.observe`, which stores it and does the update(s) past warm-up.
+
+After `steps_per_task` transitions it stops acting, evaluates the agent and a uniform-random
+policy on a local `TaskSimulator` in a worker thread (the executor stays responsive), saves the
+dataset to `output_dir` (if set), publishes a JSON report on the latched `~/done` and asks the
+simulator for the next task through its `next_task` std_srvs/Trigger service. `/diagnostics`
+reports steps, steps/s, updates/s and the last episode return about once per second.
+
+With the simulator and this node both given seed S, the datasets equal `cugro collect --seed S`
+transition for transition (the env is seeded with S, the agent with `task_seed(S, index)`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+import torch
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from cugro_ros.core.agents import AgentLoop
+from cugro_ros.core.collect import (
+    CollectConfig,
+    ConfigError,
+    Progress,
+    build_loop_for,
+    finish_dataset,
+    load_profile,
+    save_dataset,
+    task_seed,
+)
+from cugro_ros.core.simulation import Transition
+from cugro_ros.core.tasks import TaskSpec, TaskSpecError
+from cugro_ros.nodes import common
+
+DONE_TOPIC = "~/done"  # std_msgs/String, JSON report of the last finished task, latched
+POLL_PERIOD_S = 0.05   # how often the executor checks on the evaluation thread and the next-task call
+
+
+@dataclasses.dataclass(frozen=True)
+class CollectorParams:
+    """The node's parameters (described in `_declare_parameters` and docs/collection.md)."""
+
+    profile: str = "cpu"
+    agent: str = ""
+    steps_per_task: int = 0
+    warmup_steps: int = -1
+    seed: int = 0
+    output_dir: str = ""
+    request_next_task: bool = True
+    next_task_service: str = "simulator/next_task"
+    max_tasks: int = 0
+    exit_when_done: bool = False
+    diagnostics_period_s: float = 1.0
+    log_period_s: float = 10.0
+
+
+FIELDS = tuple(f.name for f in dataclasses.fields(CollectorParams))
+
+
+def resolve_config(p: CollectorParams) -> CollectConfig:
+    """The collection profile with the node's overrides; raises ConfigError naming the parameter."""
+    if p.agent not in ("", "auto", "sac", "td3"):
+        raise ConfigError(f"agent must be '', auto, sac or td3, got '{p.agent}'")
+    if p.steps_per_task < 0:
+        raise ConfigError(f"steps_per_task must be >= 0 (0: the profile's), got {p.steps_per_task}")
+    if p.warmup_steps < -1:
+        raise ConfigError(f"warmup_steps must be >= -1 (-1: the profile's), got {p.warmup_steps}")
+    if p.seed < 0 or p.max_tasks < 0:
+        raise ConfigError("seed and max_tasks must be >= 0")
+    if not (math.isfinite(p.log_period_s) and p.log_period_s > 0):
+        raise ConfigError(f"log_period_s must be > 0, got {p.log_period_s}")
+    try:
+        config = load_profile(p.profile)
+    except ConfigError as exc:
+        raise ConfigError(f"profile: {exc}") from None
+    return config.replace(steps=p.steps_per_task or None, agent=p.agent or None,
+                          warmup_steps=None if p.warmup_steps < 0 else p.warmup_steps)
+
+
+@dataclasses.dataclass
+class TaskRun:
+    """The collection of one task: its spec, config, agent loop and bookkeeping."""
+
+    spec: TaskSpec
+    config: CollectConfig
+    loop: AgentLoop
+    progress: Progress
+    started: float = dataclasses.field(default_factory=time.perf_counter)
+    awaiting: np.ndarray | None = None       # the action sent, until its transition is in
+    pending_obs: np.ndarray | None = None    # an observation that arrived before that transition
+    last_seq: int = -1
+    foreign: int = 0                         # transitions whose action is not the one this node sent
+    seq_gaps: int = 0
+    finished: bool = False
+
+
+class CollectorNode(Node):
+    IDLE, COLLECTING, FINISHING, DONE = "waiting for a task", "collecting", "evaluating", "done"
+
+    def __init__(self, **node_kwargs: Any):
+        super().__init__("collector", **node_kwargs)
+        try:
+            self._params = self._declare_parameters()
+            self._config = resolve_config(self._params)  # ConfigError on bad start-up parameters
+        except Exception:
+            self.destroy_node()
+            raise
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        torch.set_num_threads(1)
+
+        self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
+        self._done_pub = self.create_publisher(String, DONE_TOPIC, common.LATCHED_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS)
+        self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.OBSERVATION_QOS)
+        self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC, self._on_transition, common.STREAM_QOS)
+        self._next_task = self.create_client(Trigger, self._params.next_task_service)
+
+        self.state = self.IDLE
+        self.task_run: TaskRun | None = None
+        self.reports: list[dict[str, Any]] = []   # one per finished task, as published on ~/done
+        self.finished = False                      # exit_when_done: main() stops spinning
+        self._early_obs: np.ndarray | None = None  # an observation that came before the first task spec
+        self._worker: threading.Thread | None = None
+        self._result: tuple[TaskRun, dict[str, Any] | None, str] | None = None
+        self._want_next = False
+        self._next_future = None
+        self._counts = {"bad_tasks": 0, "bad_observations": 0, "bad_transitions": 0, "ignored_transitions": 0,
+                        "abandoned_tasks": 0, "failed_tasks": 0}
+        self._diag_last = (time.monotonic(), 0, 0)
+        self.create_timer(self._params.diagnostics_period_s, self._on_diagnostics)
+        self.create_timer(POLL_PERIOD_S, self._on_poll)
+        self.get_logger().info(f"collector ready: profile '{self._config.name}', {self._config.steps} steps per "
+                               f"task ({self._config.warmup_steps} warm-up), agent {self._config.agent}, "
+                               f"seed {self._params.seed}; waiting for a task on '{common.TASK_TOPIC}'")
+
+    # ---------------------------------------------------------------------------------------
+    # Parameters
+
+    def _declare_parameters(self) -> CollectorParams:
+        d = CollectorParams()
+
+        def declare(name: str, description: str, *, read_only: bool = False, int_range=None, float_range=None,
+                    constraints: str = "") -> Any:
+            desc = ParameterDescriptor(name=name, description=description, read_only=read_only,
+                                       additional_constraints=constraints)
+            if int_range:
+                desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
+            if float_range:
+                desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
+                                                                to_value=float(float_range[1]), step=0.0)]
+            return self.declare_parameter(name, getattr(d, name), desc).value
+
+        later = " (applies from the next task)"
+        return CollectorParams(
+            profile=declare("profile", "collection profile: a name (config/collect_<name>.yaml: test, demo, cpu, "
+                            "paper) or a YAML path" + later),
+            agent=declare("agent", "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac or td3"
+                          + later, constraints="'' | auto | sac | td3"),
+            steps_per_task=declare("steps_per_task", "env steps (= dataset size) per task; 0: the profile's"
+                                   + later, int_range=(0, 10**9)),
+            warmup_steps=declare("warmup_steps", "uniform-random steps before updates start; -1: the profile's"
+                                 + later, int_range=(-1, 10**9)),
+            seed=declare("seed", "base seed: the agent of task k is seeded with seed + 100000 k; give the "
+                         "simulator the same seed to reproduce `cugro collect --seed`" + later,
+                         int_range=(0, 2**31 - 1)),
+            output_dir=declare("output_dir", "directory for one dataset file per task; empty: do not save"),
+            request_next_task=declare("request_next_task", "after a task, call the simulator's next_task service"),
+            next_task_service=declare("next_task_service", "the simulator's std_srvs/Trigger next-task service",
+                                      read_only=True),
+            max_tasks=declare("max_tasks", "stop after this many tasks; 0: until the simulator has no next task",
+                              int_range=(0, 10**6)),
+            exit_when_done=declare("exit_when_done", "exit the node after the last task"),
+            diagnostics_period_s=declare("diagnostics_period_s", "seconds between /diagnostics reports",
+                                         read_only=True, float_range=(0.01, 3600.0)),
+            log_period_s=declare("log_period_s", "seconds between progress log lines (steps/s, return, ETA)",
+                                 float_range=(0.1, 3600.0)),
+        )
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in FIELDS}
+        try:
+            new = dataclasses.replace(self._params, **changes)
+            config = resolve_config(new)
+        except (ConfigError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._params, self._config = new, config
+        return SetParametersResult(successful=True)
+
+    # ---------------------------------------------------------------------------------------
+    # Topics
+
+    def _on_task(self, msg: String) -> None:
+        try:
+            spec = TaskSpec.from_json(msg.data)
+        except TaskSpecError as exc:
+            self._counts["bad_tasks"] += 1
+            self.get_logger().error(f"ignored a bad task spec on '{common.TASK_TOPIC}': {exc}")
+            return
+        if self.task_run is not None and spec == self.task_run.spec:
+            return  # the same spec again (a latched re-delivery)
+        if self.state == self.COLLECTING:
+            self._counts["abandoned_tasks"] += 1
+            self.get_logger().warn(f"task switched to {spec.describe()} after {self.task_run.loop.steps} of "
+                                   f"{self.task_run.config.steps} steps of {self.task_run.spec.describe()}: abandoned")
+        first = self.task_run is None
+        config = self._config
+        loop = build_loop_for(spec, config, self._params.seed)
+        label = f"{spec.describe()} {loop.agent.kind}"
+        progress = Progress(config.steps, label, bar=False, sink=self.get_logger().info,
+                            every_s=self._params.log_period_s)
+        self.task_run = TaskRun(spec, config, loop, progress)
+        self.state = self.COLLECTING
+        self.get_logger().info(f"task {spec.describe()}: {loop.agent.kind} from scratch (seed "
+                               f"{task_seed(self._params.seed, spec.index)}), {config.steps} steps, "
+                               f"{config.warmup_steps} warm-up")
+        # Only at start-up can an observation of this task come before its spec; after a switch an
+        # earlier observation belongs to the old task (the simulator publishes the spec first).
+        early, self._early_obs = self._early_obs, None
+        if first and early is not None:
+            self._on_observation_vector(early)
+
+    def _on_observation(self, msg: Float64MultiArray) -> None:
+        obs = np.asarray(msg.data, dtype=np.float64)
+        if self.state != self.COLLECTING:
+            if self.task_run is None:
+                self._early_obs = obs
+            return
+        self._on_observation_vector(obs)
+
+    def _on_observation_vector(self, obs: np.ndarray) -> None:
+        run = self.task_run
+        if obs.shape != (run.loop.obs_dim,) or not np.all(np.isfinite(obs)):
+            self._counts["bad_observations"] += 1
+            self.get_logger().warn(f"ignored an observation of {obs.size} values (task takes {run.loop.obs_dim}, "
+                                   "finite)", throttle_duration_sec=1.0)
+            return
+        if run.awaiting is not None:
+            run.pending_obs = obs  # act after the previous action's transition is learned from
+            return
+        self._act(obs)
+
+    def _act(self, obs: np.ndarray) -> None:
+        run = self.task_run
+        action = run.loop.act(obs)
+        run.awaiting = action
+        self._action_pub.publish(common.array_msg(action))
+
+    def _on_transition(self, msg: Float64MultiArray) -> None:
+        run = self.task_run
+        if self.state != self.COLLECTING:
+            self._counts["ignored_transitions"] += 1
+            return
+        try:
+            layout, vector = common.parse_transition(msg)
+            if (layout.obs_dim, layout.act_dim) != (run.loop.obs_dim, run.loop.act_dim):
+                raise ValueError(f"layout obs {layout.obs_dim}/action {layout.act_dim}, task {run.spec.describe()} "
+                                 f"has {run.loop.obs_dim}/{run.loop.act_dim}")
+        except ValueError as exc:
+            self._counts["bad_transitions"] += 1
+            self.get_logger().warn(f"ignored a bad transition: {exc}", throttle_duration_sec=1.0)
+            return
+        f = layout.unpack(vector)
+        seq = int(f["seq"])
+        if run.last_seq >= 0 and seq != run.last_seq + 1:
+            run.seq_gaps += 1
+            self.get_logger().warn(f"transition seq {seq} after {run.last_seq}: the stream has a gap",
+                                   throttle_duration_sec=1.0)
+        run.last_seq = seq
+        t = Transition(seq, int(f["episode"]), int(f["step"]), f["obs"].copy(), f["action"].copy(), float(f["reward"]),
+                       f["next_obs"].copy(), bool(f["terminated"]), bool(f["truncated"]), float("nan"))
+        if run.awaiting is None or not np.array_equal(t.action, run.awaiting):
+            run.foreign += 1  # someone else drives the simulator too; the stream is still learned from
+        run.awaiting = None
+        run.loop.observe(t)
+        run.progress.update(run.loop)
+        if run.loop.steps >= run.config.steps:
+            self._finish(run)
+        elif run.pending_obs is not None:
+            obs, run.pending_obs = run.pending_obs, None
+            self._act(obs)
+
+    # ---------------------------------------------------------------------------------------
+    # End of a task: evaluate and save off the executor thread, report, ask for the next task
+
+    def _finish(self, run: TaskRun) -> None:
+        run.finished = True
+        self.state = self.FINISHING
+        wall = time.perf_counter() - run.started
+        output_dir = self._params.output_dir
+        extra = {"transport": "ros2 topics", "node": self.get_fully_qualified_name(),
+                 "foreign_transitions": run.foreign, "seq_gaps": run.seq_gaps, "steps_per_s": run.loop.steps / wall}
+        self.get_logger().info(f"task {run.spec.describe()}: {run.loop.steps} steps in {wall:.1f} s "
+                               f"({run.loop.steps / wall:.0f} steps/s, {run.loop.stats.updates} updates); evaluating")
+
+        def work() -> None:
+            try:
+                dataset = finish_dataset(run.spec, run.loop, run.config, self._params.seed, wall,
+                                         source="collector node", extra=extra)
+                path = str(save_dataset(dataset, output_dir)) if output_dir else ""
+                report = {"task": run.spec.to_dict(), "transitions": len(dataset), "path": path,
+                          "behavior_return": dataset.behavior_return, "random_return": dataset.random_return,
+                          **{k: dataset.metadata[k] for k in ("agent", "updates", "seed", "agent_seed", "wall_time_s",
+                                                              "foreign_transitions", "steps_per_s")}}
+                self._result = (run, report, "")
+            except Exception as exc:  # reported on the executor thread; the node keeps running
+                self._result = (run, None, f"{type(exc).__name__}: {exc}")
+
+        self._worker = threading.Thread(target=work, name="collector-evaluate", daemon=True)
+        self._worker.start()
+
+    def _on_poll(self) -> None:
+        if self._result is not None:
+            run, report, error = self._result
+            self._result = None
+            if report is None:
+                self._counts["failed_tasks"] += 1
+                self.get_logger().error(f"task {run.spec.describe()}: evaluation/saving failed: {error}")
+                report = {"task": run.spec.to_dict(), "error": error}
+            else:
+                self.get_logger().info(f"task {run.spec.describe()} done: {report['transitions']} transitions, "
+                                       f"behavior return {report['behavior_return']:.1f}, random return "
+                                       f"{report['random_return']:.1f}" + (f" -> {report['path']}"
+                                                                           if report["path"] else ""))
+            self.reports.append(report)
+            self._done_pub.publish(common.json_msg(report))
+            if self.task_run is run:
+                self.state = self.DONE
+                enough = self._params.max_tasks and len(self.reports) >= self._params.max_tasks
+                if enough:
+                    self._all_done(f"{len(self.reports)} task(s) collected (max_tasks)")
+                elif self._params.request_next_task:
+                    self._want_next = True
+        if self._want_next and self._next_future is None:
+            if self._next_task.service_is_ready():
+                self._want_next = False
+                self._next_future = self._next_task.call_async(Trigger.Request())
+            else:
+                self.get_logger().warn(f"waiting for the service '{self._params.next_task_service}'",
+                                       throttle_duration_sec=5.0)
+        if self._next_future is not None and self._next_future.done():
+            response, self._next_future = self._next_future.result(), None
+            if response is None or not response.success:
+                self._all_done(f"the simulator has no next task ({response.message if response else 'no answer'})")
+            else:
+                self.get_logger().info(f"next task requested: {response.message}")
+
+    def _all_done(self, why: str) -> None:
+        self.get_logger().info(f"collection finished: {why}")
+        if self._params.exit_when_done:
+            self.finished = True
+
+    # ---------------------------------------------------------------------------------------
+    # Diagnostics
+
+    def _on_diagnostics(self) -> None:
+        now = time.monotonic()
+        run = self.task_run
+        steps = run.loop.steps if run else 0
+        updates = run.loop.stats.updates if run else 0
+        last_time, last_steps, last_updates = self._diag_last
+        dt = max(now - last_time, 1e-9)
+        if steps < last_steps:  # a new task started
+            last_steps = last_updates = 0
+        self._diag_last = (now, steps, updates)
+        values: dict[str, Any] = {"state": self.state, "tasks_done": len(self.reports),
+                                  "steps_per_s": f"{(steps - last_steps) / dt:.1f}",
+                                  "updates_per_s": f"{(updates - last_updates) / dt:.1f}"}
+        if run is not None:
+            stats = run.loop.stats
+            values |= {"task": run.spec.describe(), "agent": run.loop.agent.kind, "steps": steps,
+                       "steps_per_task": run.config.steps, "warming_up": run.loop.warming_up, "updates": updates,
+                       "episodes": stats.episodes, "last_episode_return": f"{stats.last_episode_return:.6g}",
+                       "foreign_transitions": run.foreign, "seq_gaps": run.seq_gaps,
+                       "awaiting_transition": run.awaiting is not None}
+        values |= self._counts
+        level = 1 if any(self._counts[k] for k in ("bad_observations", "bad_transitions", "failed_tasks")) else 0
+        self._diag_pub.publish(common.diagnostic_status(self, self.state, values, level))
+
+    def destroy_node(self) -> None:
+        worker = getattr(self, "_worker", None)
+        if worker is not None and worker.is_alive():
+            worker.join(timeout=60.0)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Init, spin until SIGINT/SIGTERM (or the last task with exit_when_done), shut down cleanly."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = CollectorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, TaskSpecError) as exc:
+        print(f"collector: invalid configuration: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if node is None or not node._counts["failed_tasks"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

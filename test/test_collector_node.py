@@ -1,0 +1,215 @@
+"""The collector node over real rclpy/Fast DDS against the real simulator node: it learns from exactly
+the stream the simulator published, equals `cugro collect` for the same seed, survives bad input,
+validates its parameters, and the colcon-installed executables run a sequence end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, String
+
+from cugro_ros.core.collect import collect_task, load_npz_dataset, load_profile
+from cugro_ros.core.tasks import TaskSpec, reference_tasks
+from cugro_ros.core.transition import TransitionLayout
+from cugro_ros.nodes import common
+from cugro_ros.nodes.collector import CollectorNode
+from cugro_ros.nodes.simulator import SimulatorNode
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+INSTALL_LIB = ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros"
+SEED, HORIZON, STEPS, WARMUP = 5, 40, 120, 40
+KEEP_ALL_LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class Listener(Node):
+    """Records what the simulator publishes and what the collector reports."""
+
+    def __init__(self, context):
+        super().__init__("listener", context=context)
+        self.transitions: list[np.ndarray] = []
+        self.done: list[dict] = []
+        self.diagnostics: list[dict[str, str]] = []
+        self.layout: TransitionLayout | None = None
+        self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC, self._on_transition, common.STREAM_QOS)
+        self.create_subscription(String, "collector/done", lambda m: self.done.append(json.loads(m.data)),
+                                 KEEP_ALL_LATCHED)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+
+    def _on_transition(self, msg):
+        self.layout, vector = common.parse_transition(msg)
+        self.transitions.append(vector)
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            if status.hardware_id == "collector":
+                self.diagnostics.append({kv.key: kv.value for kv in status.values} | {"_message": status.message})
+
+
+def _spin_until(executor, condition, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        executor.spin_once(timeout_sec=0.01)
+
+
+def _collector(context, **params) -> CollectorNode:
+    defaults = {"profile": "test", "steps_per_task": STEPS, "warmup_steps": WARMUP, "seed": SEED,
+                "log_period_s": 60.0}
+    overrides = [Parameter(k, value=v) for k, v in {**defaults, **params}.items()]
+    return CollectorNode(context=context, parameter_overrides=overrides)
+
+
+def test_collector_learns_the_simulator_stream_and_matches_in_process(rclpy_context, tmp_path):
+    sim = SimulatorNode(context=rclpy_context, parameter_overrides=[
+        Parameter("family", value="halfcheetah_vel"), Parameter("num_tasks", value=2),
+        Parameter("horizon", value=HORIZON), Parameter("seed", value=SEED), Parameter("switch_settle_s", value=0.05)])
+    collector = _collector(rclpy_context, output_dir=str(tmp_path), exit_when_done=True)
+    listener = Listener(rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    for node in (sim, collector, listener):
+        executor.add_node(node)
+    try:
+        _spin_until(executor, lambda: collector.finished, 30.0, "the collector to finish both tasks")
+        _spin_until(executor, lambda: len(listener.done) == 2, 5.0, "two ~/done reports")
+    finally:
+        executor.shutdown()
+        for node in (sim, collector, listener):
+            node.destroy_node()
+
+    assert len(listener.transitions) == 2 * STEPS  # the simulator stepped only for the collector
+    published = listener.layout.unpack(np.array(listener.transitions))
+    config = load_profile("test").replace(steps=STEPS, warmup_steps=WARMUP)
+    for k, spec in enumerate(reference_tasks("halfcheetah_vel", 2, horizon=HORIZON)):
+        report = listener.done[k]
+        assert TaskSpec.from_dict(report["task"]) == spec and report["foreign_transitions"] == 0
+        data = load_npz_dataset(report["path"])
+        rows = slice(k * STEPS, (k + 1) * STEPS)
+        # What the collector learned from is exactly what the simulator published...
+        np.testing.assert_array_equal(data.obs, published["obs"][rows])
+        np.testing.assert_array_equal(data.actions, published["action"][rows])
+        np.testing.assert_array_equal(data.rewards, published["reward"][rows])
+        np.testing.assert_array_equal(data.next_obs, published["next_obs"][rows])
+        np.testing.assert_array_equal(data.truncated, published["truncated"][rows].astype(bool))
+        np.testing.assert_array_equal(data.episode, published["episode"][rows].astype(int))
+        assert data.metadata["source"] == "collector node" and data.metadata["updates"] == STEPS - WARMUP + 1
+        # ... and equals the in-process collector with the same seed, action for action.
+        direct = collect_task(spec, config, seed=SEED)
+        np.testing.assert_array_equal(data.actions, direct.actions)
+        np.testing.assert_array_equal(data.obs, direct.obs)
+        assert data.behavior_return == direct.behavior_return and data.random_return == direct.random_return
+    assert sim.get_parameter("task_index").value == 1
+    states = {d["_message"] for d in listener.diagnostics}
+    assert states & {"collecting", "evaluating", "done"}, states
+
+
+class FakeSimulator(Node):
+    def __init__(self, context):
+        super().__init__("fake_simulator", context=context)
+        self.actions: list[np.ndarray] = []
+        self.task_pub = self.create_publisher(String, common.TASK_TOPIC, common.LATCHED_QOS)
+        self.obs_pub = self.create_publisher(Float64MultiArray, common.OBS_TOPIC, common.OBSERVATION_QOS)
+        self.tr_pub = self.create_publisher(Float64MultiArray, common.TRANSITION_TOPIC, common.STREAM_QOS)
+        self.create_subscription(Float64MultiArray, common.ACTION_TOPIC,
+                                 lambda m: self.actions.append(np.array(m.data)), common.CONTROL_QOS)
+
+
+def test_bad_input_is_counted_and_the_node_keeps_acting(rclpy_context):
+    collector = _collector(rclpy_context)
+    fake = FakeSimulator(rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(collector)
+    executor.add_node(fake)
+    spec = reference_tasks("halfcheetah_vel", 1, horizon=HORIZON)[0]
+    try:
+        fake.task_pub.publish(String(data='{"family": "nope", "index": 0}'))
+        _spin_until(executor, lambda: collector._counts["bad_tasks"] == 1, 5.0, "the bad task to be counted")
+        fake.task_pub.publish(common.task_msg(spec))
+        _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
+        _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
+                    and fake.tr_pub.get_subscription_count() > 0, 5.0, "subscriptions")
+        fake.obs_pub.publish(common.array_msg(np.zeros(3)))  # HalfCheetah observations have 17 values
+        _spin_until(executor, lambda: collector._counts["bad_observations"] == 1, 5.0, "the bad observation")
+        fake.tr_pub.publish(common.array_msg(np.zeros(40), [("seq", 1, 0)]))  # wrong layout labels
+        _spin_until(executor, lambda: collector._counts["bad_transitions"] == 1, 5.0, "the bad transition")
+        assert fake.actions == []
+        fake.obs_pub.publish(common.array_msg(np.zeros(17)))
+        _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "an action")
+        assert fake.actions[0].shape == (6,) and np.all(np.abs(fake.actions[0]) <= 1.0)
+        # A second observation before the transition of the first action is held, not answered.
+        fake.obs_pub.publish(common.array_msg(np.ones(17)))
+        executor.spin_once(timeout_sec=0.2)
+        assert len(fake.actions) == 1
+        layout = TransitionLayout(17, 6)
+        vector = layout.pack(seq=0, episode=0, step=0, obs=np.zeros(17), action=fake.actions[0], reward=1.0,
+                             next_obs=np.ones(17), terminated=False, truncated=False)
+        fake.tr_pub.publish(common.transition_msg(layout, vector))
+        _spin_until(executor, lambda: len(fake.actions) == 2, 5.0, "the held observation to be answered")
+        assert collector.task_run.loop.steps == 1 and collector.task_run.foreign == 0
+    finally:
+        executor.shutdown()
+        collector.destroy_node()
+        fake.destroy_node()
+
+
+def test_parameters_are_validated(rclpy_context):
+    collector = _collector(rclpy_context)
+    try:
+        refused = collector.set_parameters([Parameter("agent", value="ppo")])[0]
+        assert not refused.successful and "agent" in refused.reason
+        refused = collector.set_parameters([Parameter("profile", value="nope")])[0]
+        assert not refused.successful and "no collection profile 'nope'" in refused.reason
+        assert collector.set_parameters([Parameter("steps_per_task", value=77)])[0].successful
+        assert collector._config.steps == 77 and collector._config.name == "test"
+    finally:
+        collector.destroy_node()
+
+
+def _ros2_run(executable: str, *args: str) -> list[str]:
+    """What `ros2 run cugro_ros <executable>` does: source the colcon install, exec the executable."""
+    command = " ".join([f". {ROOT / 'install' / 'local_setup.bash'} && exec {INSTALL_LIB / executable}", *args])
+    return ["bash", "-c", command]
+
+
+def _subprocess_env() -> dict[str, str]:
+    env = dict(os.environ)  # ROS_DOMAIN_ID / discovery range from conftest
+    venv = pathlib.Path(sys.executable).resolve().parents[1]
+    env["AMENT_PREFIX_PATH"] = f"{ROOT / 'install' / 'cugro_ros'}:{venv}"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@pytest.mark.skipif(not (INSTALL_LIB / "collector").exists(), reason="run scripts/setup.sh (colcon build) first")
+def test_installed_executables_collect_a_sequence(tmp_path):
+    env = _subprocess_env()
+    seed = f"-p seed:={SEED}"
+    sim = subprocess.Popen(_ros2_run("simulator", "--ros-args", seed, "-p family:=hopper_vel", "-p num_tasks:=2",
+                                     f"-p horizon:={HORIZON}", "-p switch_settle_s:=0.05"),
+                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        done = subprocess.run(_ros2_run("collector", "--ros-args", seed, "-p profile:=test", "-p steps_per_task:=60",
+                                        "-p warmup_steps:=20", f"-p output_dir:={tmp_path}", "-p exit_when_done:=true"),
+                              env=env, capture_output=True, text=True, timeout=60)
+    finally:
+        sim.terminate()
+        _, sim_err = sim.communicate(timeout=10)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "collection finished: the simulator has no next task" in done.stderr, done.stderr[-2000:]
+    files = sorted(tmp_path.glob("*.npz"))
+    assert [f.name for f in files] == ["hopper_vel_task00.npz", "hopper_vel_task01.npz"]
+    data = load_npz_dataset(files[1])
+    assert len(data) == 60 and data.metadata["agent"] == "sac" and data.spec.params == {"goal_velocity": 0.3}
+    assert sim.returncode == 0, sim_err[-2000:]
