@@ -78,7 +78,7 @@ def test_batched_states_pick_per_state():
     q = q_prefers([5, 2, 0, 1, 3, 4])
     out = select_actions(fb, q, torch.zeros(4, 3), num_candidates=6, deterministic=True)
     assert out[:, 0].tolist() == [5.0, 105.0, 205.0, 305.0]
-    assert fb.calls == [(4, 6, 10, "dpmpp_2m")]
+    assert fb.calls == [(4, 6, 15, "dpmpp_2m")]
 
 
 def test_q_sees_each_state_with_its_candidates():

@@ -18,11 +18,11 @@ def test_output_shape_and_skip_layout():
     x, t, c = torch.randn(7, 3), torch.rand(7), torch.randn(7, 5)
     assert net(x, t, c).shape == (7, 3)
     # up path widths mirror the down path; output Linear takes [d_1, u_1]
-    assert [b.dense1.out_features for b in net.down] == [32, 16, 8]
-    assert [b.dense1.in_features for b in net.up] == [16, 32] and net.out.in_features == 64
+    assert [b.out_dim for b in net.down] == [32, 16, 8]
+    assert [b.in_dim for b in net.up] == [16, 32] and net.out.in_features == 64
     ref = DenseUNet(6, 17)  # paper widths: 512 -> 256 -> 128, middle 128, up 256 -> 512
-    assert [b.dense1.out_features for b in ref.down] == [512, 256, 128]
-    assert [b.dense1.out_features for b in ref.up] == [256, 512] and ref.out.in_features == 1024
+    assert [b.out_dim for b in ref.down] == [512, 256, 128]
+    assert [b.out_dim for b in ref.up] == [256, 512] and ref.out.in_features == 1024
 
 
 def test_gradients_reach_every_trainable_parameter():

@@ -49,7 +49,8 @@ def test_target_statistics_are_those_of_the_mixture():
 
 
 @pytest.mark.parametrize(("solver", "steps"), [("dpm_solver_3", 100), ("dpm_solver_3", 60), ("dpm_solver_3", 30),
-                                               ("dpmpp_2m", 15), ("dpmpp_2m", 10)])
+                                               ("dpmpp_2m", 15), ("dpmpp_2m", 10),
+                                               ("dpmpp_3m", 15), ("dpmpp_3m", 10)])
 def test_1d_mixture_moments(solver, steps):
     check_1d(draw(GMM1, solver, steps))
 
@@ -94,11 +95,12 @@ def test_few_step_solvers_track_the_reference_ode_solution():
     # same initial noise -> the same probability-flow ODE trajectory: compare end points per sample
     ref = draw(NARROW, "dpm_solver_3", 600, n=1000, clip=False)
     err = {(s, k): float((draw(NARROW, s, k, n=1000, clip=False) - ref).abs().mean())
-           for s, k in [("dpm_solver_3", 100), ("dpmpp_2m", 15), ("dpmpp_2m", 5), ("ddim", 15)]}
+           for s, k in [("dpm_solver_3", 100), ("dpmpp_2m", 15), ("dpmpp_2m", 5), ("ddim", 15), ("dpmpp_3m", 15)]}
     assert err[("dpm_solver_3", 100)] < 1e-2
     assert err[("dpmpp_2m", 15)] < 2e-2
     assert err[("dpmpp_2m", 15)] < err[("ddim", 15)]      # second order beats first order at equal NFE
     assert err[("dpmpp_2m", 15)] < err[("dpmpp_2m", 5)]   # and converges with steps
+    assert err[("dpmpp_3m", 15)] < err[("dpmpp_2m", 15)]  # third order multistep: closer still
 
 
 def test_clip_and_determinism():
@@ -144,7 +146,7 @@ def test_time_grids():
 
 
 def test_registry():
-    assert {"dpm_solver_3", "dpmpp_2m", "ddim"} <= set(SOLVERS)
+    assert {"dpm_solver_3", "dpmpp_2m", "dpmpp_3m", "ddim"} <= set(SOLVERS)
     assert isinstance(get_solver("dpmpp_2m", skip_type="time_uniform"), Solver)
     with pytest.raises(ValueError, match="unknown solver"):
         get_solver("rk45")

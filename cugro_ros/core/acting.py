@@ -29,7 +29,7 @@ from cugro_ros.core.diffusion.samplers import Solver
 
 QFn = Callable[[Tensor, Tensor], Tensor]
 
-DEFAULT_ACT_STEPS = 10
+DEFAULT_ACT_STEPS = 15  # SfBC acts with 15 steps
 DEFAULT_ACT_SOLVER = "dpmpp_2m"
 
 

@@ -85,18 +85,41 @@ class GaussianFourierProjection(nn.Module):
         return torch.cat([torch.sin(proj), torch.cos(proj)], dim=-1)
 
 
+def residual_dense_block(x: Tensor, emb: Tensor, w1: Tensor, b1: Tensor, w2: Tensor, b2: Tensor,
+                         out_dim: int, project_residual: bool) -> Tensor:
+    """out = SiLU(W_2 (SiLU(W_1 x + b_1) + e) + b_2) + R x  (functional form: no module-call overhead).
+
+    With `project_residual`, w1/b1 hold [W_1; R] stacked (2 out_dim rows); otherwise R = identity.
+    """
+    y = F.linear(x, w1, b1)
+    if project_residual:
+        y, residual = y[:, :out_dim], y[:, out_dim:]
+    else:
+        residual = x
+    h = F.silu(y).add_(emb)                                    # SiLU(W_1 x + b_1) + e
+    return F.silu(F.linear(h, w2, b2)).add_(residual)         # SiLU(W_2 h + b_2) + R x
+
+
 class ResidualDenseBlock(nn.Module):
-    """out = SiLU(W_2 (SiLU(W_1 x + b_1) + e) + b_2) + R x, where e = projected time + condition embedding."""
+    """The parameters of one residual dense block; see `residual_dense_block` for the computation.
+
+    When the widths differ, W_1 and the residual projection R read the same input, so they are stored
+    stacked in one Linear (`dense1`, 2 out_dim outputs): one matmul instead of two.
+    """
 
     def __init__(self, in_dim: int, out_dim: int) -> None:
         super().__init__()
-        self.dense1 = nn.Linear(in_dim, out_dim)
+        self.in_dim, self.out_dim = in_dim, out_dim
+        self.project_residual = in_dim != out_dim
+        self.dense1 = nn.Linear(in_dim, 2 * out_dim if self.project_residual else out_dim)  # [W_1; R]
         self.dense2 = nn.Linear(out_dim, out_dim)
-        self.residual = nn.Linear(in_dim, out_dim) if in_dim != out_dim else nn.Identity()
+
+    def weights(self) -> tuple:
+        return (self.dense1.weight, self.dense1.bias, self.dense2.weight, self.dense2.bias, self.out_dim,
+                self.project_residual)
 
     def forward(self, x: Tensor, emb: Tensor) -> Tensor:
-        h = F.silu(self.dense1(x)) + emb
-        return F.silu(self.dense2(h)) + self.residual(x)
+        return residual_dense_block(x, emb, *self.weights())
 
 
 class DenseUNet(nn.Module):
@@ -135,7 +158,7 @@ class DenseUNet(nn.Module):
         self.up = nn.ModuleList(ResidualDenseBlock(2 * widths[j], widths[j - 1]) for j in range(len(widths) - 1, 0, -1))
         self.out = nn.Linear(2 * widths[0], data_dim)
         blocks = [*self.down, self.middle, *self.up]
-        self._emb_sizes = [b.dense1.out_features for b in blocks]
+        self._emb_sizes = [b.out_dim for b in blocks]
         # all blocks' P_t (resp. P_c) in one Linear: per-block embedding = a slice of its output
         self.time_proj = nn.Linear(embed_dim, sum(self._emb_sizes))
         self.cond_proj = nn.Linear(embed_dim, sum(self._emb_sizes))
@@ -155,18 +178,25 @@ class DenseUNet(nn.Module):
         """P_t(e_t) for all blocks, (N, sum widths) for t of shape (N,)."""
         return self.time_proj(F.silu(self.time_embed(t.reshape(-1).to(self.time_proj.weight.dtype))))
 
-    def _run(self, x: Tensor, emb: Tensor) -> Tensor:
+    def _weight_table(self) -> tuple:
+        """Every block's tensors, gathered once per call / sampling run (the tensors, not copies: in-place
+        optimizer updates are seen)."""
+        return (tuple(b.weights() for b in self.down), self.middle.weights(), tuple(b.weights() for b in self.up),
+                self.out.weight, self.out.bias)
+
+    def _run(self, x: Tensor, emb: Tensor, table: tuple | None = None) -> Tensor:
+        down, middle, up, w_out, b_out = table or self._weight_table()
         embs = emb.split(self._emb_sizes, dim=-1)
         skips = []
         h = x
-        for block, e in zip(self.down, embs, strict=False):
-            h = block(h, e)
+        for i, w in enumerate(down):                                          # d_j = B(d_{j-1} -> w_j)
+            h = residual_dense_block(h, embs[i], *w)
             skips.append(h)
-        n_down = len(self.down)
-        h = self.middle(h, embs[n_down])
-        for i, block in enumerate(self.up):
-            h = block(torch.cat([skips[-1 - i], h], dim=-1), embs[n_down + 1 + i])
-        return self.out(torch.cat([skips[0], h], dim=-1))
+        n_down = len(down)
+        h = residual_dense_block(h, embs[n_down], *middle)                    # u_L = B(d_L -> w_L)
+        for i, w in enumerate(up):                                            # u_{j-1} = B([d_j, u_j] -> w_{j-1})
+            h = residual_dense_block(torch.cat([skips[-1 - i], h], dim=-1), embs[n_down + 1 + i], *w)
+        return F.linear(torch.cat([skips[0], h], dim=-1), w_out, b_out)      # eps = Linear([d_1, u_1])
 
     def forward(self, x_t: Tensor, t: Tensor, cond: Tensor) -> Tensor:
         if x_t.ndim != 2 or x_t.shape[1] != self.data_dim:
@@ -185,8 +215,16 @@ class DenseUNet(nn.Module):
         if repeat > 1 and c.shape[0] > 1:
             c = c.repeat_interleave(repeat, dim=0)
 
+        table = self._weight_table()
+        if torch.is_grad_enabled():  # differentiating through sampling: no caching
+            return lambda x, t: self._run(x, self.time_projection(self._time_row(t)) + c, table)
+        cache = self._synced_time_cache()  # checked once per run: the weights do not change during a run
+
         def eps_fn(x: Tensor, t: float) -> Tensor:
-            return self._run(x, self.scalar_time_projection(t) + c)
+            proj = cache.get(t)
+            if proj is None:
+                proj = self._cache_time(cache, t)
+            return self._run(x, proj + c, table)
 
         return eps_fn
 
@@ -194,21 +232,30 @@ class DenseUNet(nn.Module):
         tensors = [*self.time_embed.parameters(), *self.time_embed.buffers(), *self.time_proj.parameters()]
         return tuple((p.data_ptr(), p._version, p.dtype) for p in tensors)
 
-    def scalar_time_projection(self, t: float, cache_size: int = 2048) -> Tensor:
-        """P_t(e_t) for one time, (1, sum widths). Without autograd the result is cached per t (a sampling
-        plan uses the same times on every call) and the cache is invalidated whenever a parameter of the
-        time path changes (in-place updates bump the tensor version) or is replaced."""
+    def _time_row(self, t: float) -> Tensor:
         weight = self.time_proj.weight
-        if torch.is_grad_enabled():
-            return self.time_projection(torch.full((1,), float(t), dtype=weight.dtype, device=weight.device))
+        return torch.full((1,), float(t), dtype=weight.dtype, device=weight.device)
+
+    def _synced_time_cache(self) -> dict[float, Tensor]:
         state = self._time_state()
         if state != self._time_cache_key:
             self._time_cache.clear()
             self._time_cache_key = state
-        proj = self._time_cache.get(t)
-        if proj is None:
-            proj = self.time_projection(torch.full((1,), float(t), dtype=weight.dtype, device=weight.device))
-            if len(self._time_cache) >= cache_size:
-                self._time_cache.clear()
-            self._time_cache[t] = proj
+        return self._time_cache
+
+    def _cache_time(self, cache: dict[float, Tensor], t: float, cache_size: int = 4096) -> Tensor:
+        proj = self.time_projection(self._time_row(t))
+        if len(cache) >= cache_size:
+            cache.clear()
+        cache[t] = proj
         return proj
+
+    def scalar_time_projection(self, t: float) -> Tensor:
+        """P_t(e_t) for one time, (1, sum widths). Without autograd the result is cached per t (a sampling
+        plan uses the same times on every call) and the cache is invalidated whenever a parameter of the
+        time path changes (in-place updates bump the tensor version) or is replaced."""
+        if torch.is_grad_enabled():
+            return self.time_projection(self._time_row(t))
+        cache = self._synced_time_cache()
+        proj = cache.get(t)
+        return proj if proj is not None else self._cache_time(cache, t)

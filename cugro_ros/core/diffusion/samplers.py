@@ -16,6 +16,7 @@ Registered solvers (`SOLVERS`):
 - "dpmpp_2m": multistep DPM-Solver++(2M) (Lu et al. 2022b), data prediction, logSNR-uniform steps by
   default (the few-step choice recommended by DPM-Solver for low-dimensional data); first step order 1;
   with fewer than 10 steps the last step is order 1 too ("lower_order_final", as DPM-Solver v2).
+- "dpmpp_3m": multistep DPM-Solver++ of order 3 (same NFE and cost per step as 2M).
 - "ddim": DPM-Solver-1 (= DDIM, first-order exponential integrator), a baseline.
 
 Add a solver by subclassing `Solver` and decorating it with `@register_solver`.
@@ -233,48 +234,82 @@ class DDIM(Solver):
 
 # -- data-prediction DPM-Solver++ (multistep) -----------------------------------------------------------
 
-@register_solver
-class DPMSolverPP2M(Solver):
-    """Multistep DPM-Solver++(2M) (Lu et al. 2022b, Alg. 2), data prediction x0 = (x - sigma eps) / alpha.
+class _DPMSolverPPMultistep(Solver):
+    """Multistep DPM-Solver++ (Lu et al. 2022b), data prediction x0 = (x - sigma eps) / alpha.
 
-    Step i (t_{i-1} -> t_i), h_i = lambda_{t_i} - lambda_{t_{i-1}}, r_i = h_{i-1} / h_i:
-      order 1: x_{t_i} = (sigma_i/sigma_{i-1}) x - alpha_i (e^{-h_i} - 1) x0_{i-1}
-      order 2: D_i = (1 + 1/(2 r_i)) x0_{i-1} - (1/(2 r_i)) x0_{i-2};
-               x_{t_i} = (sigma_i/sigma_{i-1}) x - alpha_i (e^{-h_i} - 1) D_i
+    Step i (t_{i-1} -> t_i), h = lambda_{t_i} - lambda_{t_{i-1}}, m_j = x0 predicted j steps back:
+      order 1: x_{t_i} = (sigma_i/sigma_{i-1}) x - alpha_i (e^{-h} - 1) m_0
+      order 2: x_{t_i} = (sigma_i/sigma_{i-1}) x - alpha_i (e^{-h} - 1) (m_0 + D1_0 / 2),
+               D1_0 = (m_0 - m_1) / r0, r0 = h_{i-1} / h
+      order 3: x_{t_i} = (sigma_i/sigma_{i-1}) x - alpha_i (e^{-h} - 1) m_0 + alpha_i ((e^{-h} - 1)/h + 1) D1
+               - alpha_i ((e^{-h} - 1 + h)/h^2 - 1/2) D2, with D1_1 = (m_1 - m_2) / r1, r1 = h_{i-2} / h,
+               D1 = D1_0 + r0/(r0 + r1) (D1_0 - D1_1), D2 = (D1_0 - D1_1)/(r0 + r1)
+    The first steps warm up with lower orders; with fewer than 10 steps the final steps use lower orders too
+    ("lower_order_final", as DPM-Solver v2). Each step is stored as (t of the network call, a, b, c_x, c0, c1,
+    c2) with x0 = a x + b eps and x_{t_i} = c_x x + c0 m_0 + c1 m_1 + c2 m_2.
     """
 
-    name = "dpmpp_2m"
     default_skip = "logSNR"
-    lower_order_final_below = 10  # DPM-Solver v2: with < 10 steps the final step is first order
+    order = 2
+    lower_order_final_below = 10
 
     @classmethod
     def make_plan(cls, points: list[_Point]) -> tuple:
         steps = len(points) - 1
-        plan, h_prev = [], None
+        plan, hs = [], []
         for i in range(1, steps + 1):
             s, t = points[i - 1], points[i]
             h = t.lam - s.lam
-            phi = -t.alpha * math.expm1(-h)  # coefficient of the data prediction
-            order = 1 if i == 1 or (i == steps and steps < cls.lower_order_final_below) else 2
+            order = min(cls.order, i)
+            if steps < cls.lower_order_final_below:
+                order = min(order, steps + 1 - i)
+            phi = -t.alpha * math.expm1(-h)                       # -alpha_t (e^{-h} - 1)
             if order == 1:
-                c0, c1 = phi, 0.0
+                c = (phi, 0.0, 0.0)
+            elif order == 2:
+                r0 = hs[-1] / h
+                c = (phi * (1.0 + 0.5 / r0), -phi * 0.5 / r0, 0.0)
             else:
-                r = h_prev / h
-                c0, c1 = phi * (1.0 + 0.5 / r), -phi * 0.5 / r
-            # (t of the network call, x0 = a x + b eps, x_t = c_x x + c0 x0_{i-1} + c1 x0_{i-2})
-            plan.append((s.t, 1.0 / s.alpha, -s.sigma / s.alpha, t.sigma / s.sigma, c0, c1))
-            h_prev = h
+                r0, r1 = hs[-1] / h, hs[-2] / h
+                d1_0 = (1.0 / r0, -1.0 / r0, 0.0)
+                d1_1 = (0.0, 1.0 / r1, -1.0 / r1)
+                w = r0 / (r0 + r1)
+                d1 = tuple((1.0 + w) * u - w * v for u, v in zip(d1_0, d1_1, strict=True))
+                d2 = tuple((u - v) / (r0 + r1) for u, v in zip(d1_0, d1_1, strict=True))
+                b_coef = t.alpha * (math.expm1(-h) / h + 1.0)
+                c_coef = -t.alpha * ((math.expm1(-h) + h) / h**2 - 0.5)
+                c = tuple((phi if j == 0 else 0.0) + b_coef * d1[j] + c_coef * d2[j] for j in range(3))
+            plan.append((s.t, 1.0 / s.alpha, -s.sigma / s.alpha, t.sigma / s.sigma, *c))
+            hs.append(h)
         return tuple(plan)
 
     def run(self, eps_fn: EpsFn, x: Tensor, plan: tuple) -> Tensor:
-        x0_prev = None
-        for ts, a, b, c_x, c0, c1 in plan:
-            x0 = x.mul(a).add_(eps_fn(x, ts), alpha=b)
-            x = x.mul(c_x).add_(x0, alpha=c0)
+        m1 = m2 = None
+        for ts, a, b, c_x, c0, c1, c2 in plan:
+            m0 = x.mul(a).add_(eps_fn(x, ts), alpha=b)           # x0 = (x - sigma eps) / alpha
+            x = x.mul(c_x).add_(m0, alpha=c0)
             if c1 != 0.0:
-                x.add_(x0_prev, alpha=c1)
-            x0_prev = x0
+                x.add_(m1, alpha=c1)
+            if c2 != 0.0:
+                x.add_(m2, alpha=c2)
+            m1, m2 = m0, m1
         return x
+
+
+@register_solver
+class DPMSolverPP2M(_DPMSolverPPMultistep):
+    """DPM-Solver++(2M): the few-step default for acting."""
+
+    name = "dpmpp_2m"
+    order = 2
+
+
+@register_solver
+class DPMSolverPP3M(_DPMSolverPPMultistep):
+    """DPM-Solver++(3M): third-order multistep variant (same cost per step as 2M)."""
+
+    name = "dpmpp_3m"
+    order = 3
 
 
 # -- the entry point --------------------------------------------------------------------------------------
