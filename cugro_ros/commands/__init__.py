@@ -8,4 +8,7 @@ its heavy dependencies inside `run` so that `cugro --help` stays fast.
 COMMAND_MODULES = [
     "tasks",
     "collect",
+    "train",
+    "evaluate",
+    "benchmark_continual",
 ]

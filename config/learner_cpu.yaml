@@ -1,0 +1,49 @@
+# CuGRO learner, `cpu` profile (the default): a 4-task HalfCheetah-Vel sequence (25k-transition
+# datasets of `cugro collect --profile cpu`) in about an hour for `cugro` on this 2-core machine with
+# one torch thread. The paper's architecture and optimiser, smaller widths and a fixed step budget;
+# the baselines cost less (no state model, no generation). See docs/learner.md for the sizing.
+seed: 0
+max_tasks: 8
+torch_threads: 1
+log_every: 100
+diffusion: {beta_min: 0.1, beta_max: 20.0}
+behavior:
+  net: {widths: [256, 128, 64], embed_dim: 64, fourier_features: 64, fourier_scale: 30.0}
+  lr: 3.0e-4
+  batch_size: 256
+  steps: 15000
+  grad_clip: 1.0
+state:
+  net: {widths: [256, 128, 64], embed_dim: 64, fourier_features: 64, fourier_scale: 30.0}
+  lr: 3.0e-4
+  batch_size: 256
+  steps: 12000
+  grad_clip: 1.0
+  train_on_final_task: false  # skipped on a sequence's known last task (benchmark, `cugro train --final`)
+critic:
+  hidden_dim: 256
+  num_layers: 3
+  lr: 1.0e-3
+  batch_size: 256
+  steps: 10000                # about 100 epochs over a 25k dataset
+  distill_lambda: 1.0
+  gamma: 0.99
+  std_floor: 0.1
+  value_iterations: 1
+replay:
+  pseudo_ratio: 1.0
+  solver: dpm_solver_3
+  steps: 25
+  batch_size: 4096
+  regenerate_actions: true
+acting:
+  solver: dpmpp_2m
+  steps: 10
+  num_candidates: 32
+  alpha: 100.0
+  num_selected: 4
+normalization:
+  policy_frame: global
+evaluation:
+  episodes: 10
+  seed: 1000

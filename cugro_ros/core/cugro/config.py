@@ -1,0 +1,353 @@
+"""The CuGRO learner's hyperparameters: one typed dataclass with nested sections, loaded from YAML.
+
+Profiles live in `config/learner_<name>.yaml` (`test`, `cpu`, `paper`); `load_config("cpu")`
+resolves a profile name, `load_config("my.yaml")` a path. Every key of a YAML file must name a
+field below: an unknown key, a wrong type or an out-of-range value raises `ConfigError` with the
+file and the dotted key (`critic.hidden_dim`), so a typo never silently falls back to a default.
+
+Paper values (the seed's Tables 5 and 6) are noted next to each field; `config/learner_paper.yaml`
+sets them all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+POLICY_FRAMES = ("global", "task")
+
+
+class ConfigError(ValueError):
+    """A config file or value is invalid; the message names the file and the dotted key."""
+
+
+@dataclass
+class NetConfig:
+    """The dense U-Net score network (design note: down 512 -> 256 -> 128, mid 128, up 256 -> 512)."""
+
+    widths: list[int] = field(default_factory=lambda: [512, 256, 128])  # paper: [512, 256, 128]
+    embed_dim: int = 128         # time and condition embedding size fed to the blocks
+    fourier_features: int = 64   # Gaussian Fourier features of t (fixed, scale 30)
+    fourier_scale: float = 30.0
+
+    def to_net_config(self) -> dict[str, Any]:
+        """The mapping `DenseUNetConfig.from_any` takes."""
+        return {"widths": list(self.widths), "embed_dim": self.embed_dim,
+                "fourier_features": self.fourier_features, "fourier_scale": self.fourier_scale}
+
+
+@dataclass
+class DiffusionConfig:
+    """The VP-SDE schedule shared by both generative models (Table 5)."""
+
+    beta_min: float = 0.1
+    beta_max: float = 20.0
+
+
+@dataclass
+class GenerativeConfig:
+    """One diffusion model's training (behavior mu(a|s) or state p(s|k)). Table 5."""
+
+    net: NetConfig = field(default_factory=NetConfig)
+    lr: float = 1e-4             # paper: Adam 1e-4
+    batch_size: int = 4096       # paper: 4096
+    steps: int = 1000            # gradient steps per task when `epochs` is null
+    epochs: float | None = None  # paper: 600 passes over real + pseudo data (overrides `steps`)
+    grad_clip: float = 1.0       # reference clips the gradient norm at 1.0; 0 = off
+    train_on_final_task: bool = True  # state model only: False skips it on a sequence's known last task
+
+
+@dataclass
+class CriticConfig:
+    """Multi-head critic Q^k(s, a): 3 Linear+SiLU trunk layers, one Linear head per task. Table 6."""
+
+    hidden_dim: int = 512        # reference 512; the appendix text says 256
+    num_layers: int = 3
+    lr: float = 1e-3             # reference code 1e-3 (Table 6 says 1e-4)
+    batch_size: int = 4096       # paper: 4096
+    steps: int = 1000
+    epochs: float | None = None  # paper: 100 passes over D_K
+    pseudo_batch_size: int | None = None  # pseudo pairs per old task per step; null = batch_size
+    distill_lambda: float = 1.0  # lambda in front of the distillation sum (reference 1)
+    gamma: float = 0.99          # discount of the Monte-Carlo targets
+    std_floor: float = 0.1       # targets normalised by max(std, std_floor) per task
+    value_iterations: int = 1    # SfBC in-sample planning rounds; 1 = Monte-Carlo returns only (Table 6)
+    grad_clip: float = 0.0
+
+
+@dataclass
+class ReplayConfig:
+    """Generative replay: how many pseudo samples, drawn how."""
+
+    pseudo_ratio: float = 1.0    # N = pseudo_ratio * |D_K| pseudo samples per old task (reference 1)
+    solver: str = "dpm_solver_3"  # reference: DPM-Solver order 3
+    steps: int = 100             # reference: 100 diffusion steps for generation
+    batch_size: int = 4096       # samples per generation pass (memory, not results)
+    regenerate_actions: bool = True  # redraw a_hat with the new behavior model before the critic (reference)
+    noise_std: float = 1.0       # `noise` baseline: N(0, noise_std^2) states in the normalised frame
+
+
+@dataclass
+class ActingConfig:
+    """SfBC selection at decision time (design note, "Acting")."""
+
+    solver: str = "dpmpp_2m"
+    steps: int = 15              # SfBC acts with 15 steps
+    num_candidates: int = 32     # M
+    alpha: float = 100.0         # softmax(alpha * Q^k)
+    num_selected: int = 4        # drawn without replacement and averaged (1 for manipulation)
+
+
+@dataclass
+class NormalizationConfig:
+    # "global": the behavior model and critic see states/actions min-max normalised with the union
+    # of all seen tasks' bounds (grows as tasks arrive); "task": with the task's own normaliser
+    # (the reference code). The state model always uses per-task normalisers. See docs/learner.md.
+    policy_frame: str = "global"
+
+
+@dataclass
+class EvaluationConfig:
+    episodes: int = 10           # reference: 10 episodes per task, fixed seeds
+    seed: int = 1000             # episode e is reset with seed + e
+    deterministic: bool = False  # True: arg-max over candidates instead of sampling 4
+
+
+@dataclass
+class CuGROConfig:
+    seed: int = 0
+    max_tasks: int = 8           # task slots of the state model's one-hot condition and critic heads
+    torch_threads: int = 1       # 0 leaves torch's default
+    log_every: int = 50          # progress-bar refresh (steps)
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    behavior: GenerativeConfig = field(default_factory=GenerativeConfig)
+    state: GenerativeConfig = field(default_factory=GenerativeConfig)
+    critic: CriticConfig = field(default_factory=CriticConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    acting: ActingConfig = field(default_factory=ActingConfig)
+    normalization: NormalizationConfig = field(default_factory=NormalizationConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+    profile: str = ""            # informational: the profile/file it was loaded from
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "<dict>") -> CuGROConfig:
+        config = _build(cls, data, source, "")
+        validate(config, source)
+        return config
+
+    def replace(self, **overrides: Any) -> CuGROConfig:
+        """A copy with dotted-key overrides, e.g. `replace(**{"critic.steps": 10})`; validated."""
+        data = self.to_dict()
+        for key, value in overrides.items():
+            node = data
+            parts = key.split(".")
+            for part in parts[:-1]:
+                if not isinstance(node.get(part), dict):
+                    raise ConfigError(f"override: unknown key '{key}'")
+                node = node[part]
+            if parts[-1] not in node:
+                raise ConfigError(f"override: unknown key '{key}'")
+            node[parts[-1]] = value
+        return CuGROConfig.from_dict(data, "override")
+
+
+# --------------------------------------------------------------------------------------------
+# Building and validation
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
+    """`value` checked against the annotation `tp` (int, float, str, bool, list[int], X | None, dataclass)."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(tp)
+        if value is None and type(None) in options:
+            return None
+        inner = [t for t in options if t is not type(None)]
+        return _coerce(inner[0], value, source, key)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, source, key)
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(f"{source}: '{key}' must be a list, got {type(value).__name__}")
+        return [_coerce(item, v, source, f"{key}[{i}]") for i, v in enumerate(value)]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads "1e-4" as a string
+            try:
+                value = float(value)
+            except ValueError:
+                raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{source}: '{key}' must be a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: '{key}' must be a string, got {value!r}")
+        return value
+    raise ConfigError(f"{source}: '{key}' has unsupported type {_type_name(tp)}")  # pragma: no cover
+
+
+def _build(cls: type, data: Any, source: str, prefix: str) -> Any:
+    where = prefix or "top level"
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: '{where}' must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            dotted = f"{prefix}.{key}" if prefix else str(key)
+            raise ConfigError(f"{source}: unknown key '{dotted}' (known in {where}: {', '.join(names)})")
+    kwargs = {}
+    for name in names:
+        if name in data:
+            dotted = f"{prefix}.{name}" if prefix else name
+            kwargs[name] = _coerce(hints[name], data[name], source, dotted)
+    return cls(**kwargs)
+
+
+def _check(ok: bool, source: str, key: str, message: str) -> None:
+    if not ok:
+        raise ConfigError(f"{source}: '{key}' {message}")
+
+
+def validate(c: CuGROConfig, source: str = "config") -> None:
+    """Range checks; raises ConfigError naming the dotted key."""
+    _check(c.max_tasks >= 1, source, "max_tasks", "must be >= 1")
+    _check(c.torch_threads >= 0, source, "torch_threads", "must be >= 0")
+    _check(c.log_every >= 1, source, "log_every", "must be >= 1")
+    _check(0 <= c.diffusion.beta_min < c.diffusion.beta_max, source, "diffusion.beta_min",
+           "must satisfy 0 <= beta_min < beta_max")
+    for name in ("behavior", "state"):
+        g: GenerativeConfig = getattr(c, name)
+        _check(len(g.net.widths) >= 1 and all(d >= 1 for d in g.net.widths), source, f"{name}.net.widths",
+               "must be a non-empty list of positive widths")
+        _check(g.net.embed_dim >= 1, source, f"{name}.net.embed_dim", "must be >= 1")
+        _check(g.net.fourier_features >= 2 and g.net.fourier_features % 2 == 0, source,
+               f"{name}.net.fourier_features", "must be an even number >= 2")
+        _check(g.net.fourier_scale > 0, source, f"{name}.net.fourier_scale", "must be > 0")
+        _check(g.lr > 0, source, f"{name}.lr", "must be > 0")
+        _check(g.batch_size >= 1, source, f"{name}.batch_size", "must be >= 1")
+        _check(g.steps >= 0, source, f"{name}.steps", "must be >= 0")
+        _check(g.epochs is None or g.epochs > 0, source, f"{name}.epochs", "must be > 0 or null")
+        _check(g.grad_clip >= 0, source, f"{name}.grad_clip", "must be >= 0 (0 = off)")
+    k = c.critic
+    _check(k.hidden_dim >= 1, source, "critic.hidden_dim", "must be >= 1")
+    _check(k.num_layers >= 1, source, "critic.num_layers", "must be >= 1")
+    _check(k.lr > 0, source, "critic.lr", "must be > 0")
+    _check(k.batch_size >= 1, source, "critic.batch_size", "must be >= 1")
+    _check(k.steps >= 0, source, "critic.steps", "must be >= 0")
+    _check(k.epochs is None or k.epochs > 0, source, "critic.epochs", "must be > 0 or null")
+    _check(k.pseudo_batch_size is None or k.pseudo_batch_size >= 1, source, "critic.pseudo_batch_size",
+           "must be >= 1 or null")
+    _check(k.distill_lambda >= 0, source, "critic.distill_lambda", "must be >= 0")
+    _check(0 <= k.gamma < 1, source, "critic.gamma", "must be in [0, 1)")
+    _check(k.std_floor > 0, source, "critic.std_floor", "must be > 0")
+    _check(k.value_iterations >= 1, source, "critic.value_iterations", "must be >= 1 (1 = Monte-Carlo only)")
+    _check(k.grad_clip >= 0, source, "critic.grad_clip", "must be >= 0 (0 = off)")
+    from cugro_ros.core.diffusion.samplers import SOLVERS
+
+    r = c.replay
+    _check(r.pseudo_ratio > 0, source, "replay.pseudo_ratio", "must be > 0")
+    _check(r.solver in SOLVERS, source, "replay.solver", f"must be one of {sorted(SOLVERS)}, got {r.solver!r}")
+    _check(r.steps >= 1, source, "replay.steps", "must be >= 1")
+    _check(r.batch_size >= 1, source, "replay.batch_size", "must be >= 1")
+    _check(r.noise_std > 0, source, "replay.noise_std", "must be > 0")
+    a = c.acting
+    _check(a.solver in SOLVERS, source, "acting.solver", f"must be one of {sorted(SOLVERS)}, got {a.solver!r}")
+    _check(a.steps >= 1, source, "acting.steps", "must be >= 1")
+    _check(a.num_candidates >= 1, source, "acting.num_candidates", "must be >= 1")
+    _check(a.alpha >= 0, source, "acting.alpha", "must be >= 0")
+    _check(1 <= a.num_selected <= a.num_candidates, source, "acting.num_selected",
+           f"must be in [1, acting.num_candidates={a.num_candidates}]")
+    _check(c.normalization.policy_frame in POLICY_FRAMES, source, "normalization.policy_frame",
+           f"must be one of {list(POLICY_FRAMES)}, got {c.normalization.policy_frame!r}")
+    e = c.evaluation
+    _check(e.episodes >= 1, source, "evaluation.episodes", "must be >= 1")
+
+
+# --------------------------------------------------------------------------------------------
+# Files and profiles
+
+
+def config_dirs() -> list[Path]:
+    """Where profile names are looked up: the source tree's config/, then each ament prefix's share."""
+    dirs = [Path(__file__).resolve().parents[3] / "config"]
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            dirs.append(Path(prefix) / "share" / "cugro_ros" / "config")
+    return dirs
+
+
+def resolve_config_path(name_or_path: str | os.PathLike) -> Path:
+    """A profile name (`cpu` -> config/learner_cpu.yaml) or a path to a YAML file."""
+    text = str(name_or_path)
+    path = Path(text)
+    if path.suffix in (".yaml", ".yml") or os.sep in text:
+        if not path.is_file():
+            raise ConfigError(f"config file {path} does not exist")
+        return path
+    for directory in config_dirs():
+        candidate = directory / f"learner_{text}.yaml"
+        if candidate.is_file():
+            return candidate
+    searched = ", ".join(str(d) for d in config_dirs())
+    raise ConfigError(f"unknown config profile '{text}': no learner_{text}.yaml in {searched}")
+
+
+def load_config(name_or_path: str | os.PathLike = "cpu", overrides: dict[str, Any] | None = None) -> CuGROConfig:
+    """Load a profile or YAML file; `overrides` are dotted keys applied after loading."""
+    import yaml
+
+    path = resolve_config_path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    if isinstance(data, dict):
+        data = dict(data)
+        data.setdefault("profile", path.stem.removeprefix("learner_"))
+    config = CuGROConfig.from_dict(data, str(path))
+    return config.replace(**overrides) if overrides else config
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """`critic.steps=200` -> ("critic.steps", 200); the value is parsed as YAML."""
+    import yaml
+
+    if "=" not in text:
+        raise ConfigError(f"override '{text}' must look like key=value")
+    key, value = text.split("=", 1)
+    parsed = yaml.safe_load(value)
+    if isinstance(parsed, str):   # YAML 1.1 leaves "1e-3" a string
+        try:
+            parsed = float(parsed)
+        except ValueError:
+            pass
+    return key.strip(), parsed

@@ -1,0 +1,190 @@
+"""Training-loop pieces kept apart so that they can run data-parallel later (torch.distributed).
+
+- `IndexSampler`: which rows go into each minibatch. Every rank builds the same seeded permutation
+  and takes its own slice of each global batch, so sharding by rank is a constructor argument.
+- `ProgressLog`: the per-phase progress bar (loss, rate, ETA) and summary lines; only rank 0 prints.
+- `fit`: the gradient-step loop over a `loss_fn(indices) -> loss`. The model and the data live in
+  the closure; `fit` only sees indices, the parameters and the optimiser settings. Under DDP the
+  parameters would belong to a DistributedDataParallel module and nothing here would change.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import resource
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+
+class IndexSampler:
+    """Minibatch indices over [0, n): epoch-wise random permutations, uniform over the rows.
+
+    `rank`/`world_size` shard each global batch of `batch_size * world_size` rows; with the defaults
+    (one process) a batch is simply the next `batch_size` rows of the current permutation. A batch
+    that runs past the end of a permutation continues in the next one, so every batch is full.
+    """
+
+    def __init__(self, n: int, batch_size: int, seed: int, rank: int = 0, world_size: int = 1):
+        if n < 1:
+            raise ValueError("IndexSampler needs at least one row")
+        if not 0 <= rank < world_size:
+            raise ValueError(f"rank {rank} is not in [0, world_size={world_size})")
+        self.n, self.batch_size, self.rank, self.world_size = n, batch_size, rank, world_size
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self._perm = torch.randperm(n, generator=self.generator)
+        self._at = 0
+        self.epochs = 0
+
+    def _take(self, count: int) -> Tensor:
+        parts, need = [], count
+        while need > 0:
+            if self._at >= self.n:
+                self._perm = torch.randperm(self.n, generator=self.generator)
+                self._at = 0
+                self.epochs += 1
+            chunk = self._perm[self._at:self._at + need]
+            self._at += len(chunk)
+            need -= len(chunk)
+            parts.append(chunk)
+        return torch.cat(parts)
+
+    def next(self) -> Tensor:
+        global_batch = self._take(self.batch_size * self.world_size)
+        return global_batch[self.rank * self.batch_size:(self.rank + 1) * self.batch_size]
+
+
+def steps_for(steps: int, epochs: float | None, rows: int, batch_size: int) -> int:
+    """Gradient steps of a phase: `epochs` passes over `rows` if given, else `steps`."""
+    if epochs is None:
+        return int(steps)
+    return max(1, math.ceil(epochs * rows / batch_size))
+
+
+def is_main_process() -> bool:
+    """Rank 0 (or no process group): the process that logs and writes checkpoints."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank() == 0
+    return True
+
+
+# --------------------------------------------------------------------------------------------
+# Memory
+
+
+def _status_kb(name: str) -> float | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(name + ":"):
+                    return float(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def reset_peak_memory() -> bool:
+    """Reset the kernel's peak-RSS mark (Linux: write 5 to /proc/self/clear_refs); False if unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def peak_memory_mb(since_reset: bool) -> float:
+    """Peak resident memory in MiB: since the last `reset_peak_memory` (VmHWM) or of the whole process."""
+    if since_reset:
+        hwm = _status_kb("VmHWM")
+        if hwm is not None:
+            return hwm / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux reports KiB
+
+
+# --------------------------------------------------------------------------------------------
+# Logging
+
+
+class ProgressLog:
+    """A tqdm bar per phase (loss + ETA) and one summary line per phase; silent off rank 0."""
+
+    def __init__(self, enabled: bool = True, stream=None):
+        self.enabled = enabled and is_main_process()
+        self.stream = stream or sys.stderr
+
+    def bar(self, total: int, desc: str):
+        from tqdm import tqdm
+
+        return tqdm(total=total, desc=desc, disable=not self.enabled, file=self.stream, dynamic_ncols=True,
+                    leave=False, mininterval=1.0)
+
+    def info(self, message: str) -> None:
+        if self.enabled:
+            print(message, file=self.stream, flush=True)
+
+
+@dataclass
+class FitStats:
+    steps: int = 0
+    samples: int = 0
+    seconds: float = 0.0
+    final_loss: float = float("nan")
+    losses: list[float] = field(default_factory=list)  # mean loss per logging window
+
+    @property
+    def samples_per_s(self) -> float:
+        return self.samples / self.seconds if self.seconds > 0 else float("nan")
+
+    def to_dict(self) -> dict:
+        return {"steps": self.steps, "samples": self.samples, "seconds": round(self.seconds, 3),
+                "samples_per_s": round(self.samples_per_s, 1) if self.seconds > 0 else None,
+                "final_loss": self.final_loss, "losses": self.losses}
+
+
+StepFn = Callable[[], tuple[Tensor, int]]
+
+
+def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: float, grad_clip: float,
+        desc: str, log: ProgressLog, log_every: int = 50) -> FitStats:
+    """`steps` Adam steps; `step_fn()` draws its batch (from its `IndexSampler`s) and returns (loss, rows)."""
+    params = [p for p in params if p.requires_grad]
+    stats = FitStats()
+    if steps <= 0:
+        return stats
+    optimizer = torch.optim.Adam(params, lr=lr)
+    window, window_n = 0.0, 0
+    start = time.perf_counter()
+    with log.bar(steps, desc) as bar:
+        for step in range(steps):
+            loss, rows = step_fn()
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            # (data-parallel: gradients would be all-reduced here, by DDP's hooks)
+            if grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(params, max_norm=grad_clip)
+            optimizer.step()
+            window += float(loss.detach())
+            window_n += 1
+            stats.samples += rows
+            if window_n == log_every or step == steps - 1:
+                mean = window / window_n
+                stats.losses.append(mean)
+                bar.set_postfix(loss=f"{mean:.4f}", refresh=False)
+                bar.update(window_n)
+                window, window_n = 0.0, 0
+    stats.steps = steps
+    stats.seconds = time.perf_counter() - start
+    stats.final_loss = stats.losses[-1]
+    return stats
+
+
+def threads_from_env(default: int) -> int:
+    """CUGRO_TORCH_THREADS overrides the config's torch_threads (0 = torch's default)."""
+    value = os.environ.get("CUGRO_TORCH_THREADS")
+    return int(value) if value else default

@@ -1,0 +1,84 @@
+"""CuGRO and the paper's comparisons as settings of one code path (`learner.CuGROLearner`).
+
+Each method says where the replayed data of old tasks comes from and how the critic keeps its old
+heads:
+
+| method     | old-task states             | old-task actions     | old critic heads              |
+|------------|-----------------------------|----------------------|-------------------------------|
+| cugro      | state model p(s | k)        | behavior model mu    | distilled: Q_old^k labels     |
+| no_distill | state model p(s | k)        | behavior model mu    | not trained (lambda = 0)      |
+| noise      | N(0, noise_std^2), clipped  | behavior model mu    | distilled: Q_old^k labels     |
+| oracle     | real (old datasets)         | real                 | fitted to real MC returns     |
+| finetune   | none                        | none                 | not trained                   |
+| multitask  | all datasets at once, trained from scratch in one stage (real MC returns for all heads) |
+
+Noise states are drawn in task k's normalised space and denormalised with task k's normaliser, so
+they cover the same box as task k's real states. `oracle` and `multitask` need the old datasets,
+given explicitly to `learn_task(..., old_datasets=...)` / `learn_joint(...)`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Method:
+    name: str
+    state_source: str | None   # "generated" | "noise" | "real" | None (no replay)
+    distill: bool              # old heads trained on replayed pairs (labels: old critic, or real returns)
+    joint: bool = False        # multitask: one stage over all datasets
+    doc: str = ""
+
+    @property
+    def replays(self) -> bool:
+        return self.state_source is not None
+
+    @property
+    def needs_state_model(self) -> bool:
+        """Only generated replay draws states from p(s | k); the others never train it."""
+        return self.state_source == "generated"
+
+    @property
+    def needs_old_datasets(self) -> bool:
+        return self.state_source == "real" or self.joint
+
+    @property
+    def labels_from_old_critic(self) -> bool:
+        return self.distill and self.state_source in ("generated", "noise")
+
+
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method("cugro", "generated", True, doc="dual generative replay + critic distillation (the paper)"),
+        Method("no_distill", "generated", False, doc="ablation: generative replay, no critic distillation"),
+        Method("noise", "noise", True, doc="replay Gaussian-noise states (baseline)"),
+        Method("oracle", "real", True, doc="replay the real old data (upper bound)"),
+        Method("finetune", None, False, doc="no replay at all (lower bound: forgetting)"),
+        Method("multitask", "real", True, joint=True, doc="train once on all real datasets (upper bound)"),
+    )
+}
+ALIASES = {"no-distill": "no_distill", "none": "finetune", "fine-tune": "finetune", "multi-task": "multitask"}
+
+
+def get_method(name: str) -> Method:
+    key = ALIASES.get(name, name)
+    try:
+        return METHODS[key]
+    except KeyError:
+        raise ValueError(f"unknown method '{name}'; known: {', '.join(METHODS)}") from None
+
+
+def parse_methods(text: str) -> list[Method]:
+    """`cugro,oracle,finetune` -> the Method objects, in order, without duplicates."""
+    out: list[Method] = []
+    for part in text.split(","):
+        part = part.strip()
+        if part:
+            m = get_method(part)
+            if m not in out:
+                out.append(m)
+    if not out:
+        raise ValueError("no methods given")
+    return out

@@ -1,0 +1,195 @@
+"""`ContinualTrainer`: a method over a task sequence, one checkpoint per task, resumable after a kill.
+
+Run directory layout:
+
+    OUT/task_00/            complete checkpoint after learning task 0 (see checkpoint.py)
+    OUT/task_01/            ... after task 1
+    OUT/task_02.partial/    phase checkpoint of the task in progress (replaced after every phase,
+                            removed once task_02/ is written)
+
+On start the trainer loads the last complete checkpoint, checks that it was made with the same
+method, a compatible config and the same datasets, continues the partial task from its last
+completed phase if there is one, and goes on with the remaining datasets. A kill during a phase
+loses that phase's work only. `multitask` learns everything in one stage and writes one checkpoint,
+named after the last task.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from cugro_ros.core.cugro.checkpoint import CheckpointError, write_checkpoint
+from cugro_ros.core.cugro.config import CuGROConfig
+from cugro_ros.core.cugro.learner import CuGROLearner, TaskProgress, dataset_fingerprint
+from cugro_ros.core.cugro.loops import ProgressLog, is_main_process
+from cugro_ros.core.cugro.methods import Method, get_method
+from cugro_ros.core.data import Dataset
+
+_COMPLETE = re.compile(r"^task_(\d+)$")
+# Settings that do not change what is learned; a resumed run may change them.
+_RESUME_FREE = {"profile", "log_every", "torch_threads", "evaluation", "acting"}
+
+PhaseHook = Callable[[CuGROLearner, TaskProgress, Path], None]
+TaskHook = Callable[[int, Path, CuGROLearner], None]
+
+
+def checkpoint_name(position: int) -> str:
+    return f"task_{position:02d}"
+
+
+def completed_checkpoints(out_dir: str | Path) -> dict[int, Path]:
+    """{position: path} of the complete checkpoints in a run directory."""
+    out = {}
+    root = Path(out_dir)
+    if root.is_dir():
+        for child in root.iterdir():
+            match = _COMPLETE.match(child.name)
+            if match and child.is_dir():
+                out[int(match.group(1))] = child
+    return dict(sorted(out.items()))
+
+
+def latest_checkpoint(out_dir: str | Path) -> Path:
+    """The newest complete checkpoint of a run directory (or `out_dir` itself if it is one)."""
+    root = Path(out_dir)
+    if (root / "manifest.json").is_file():
+        return root
+    done = completed_checkpoints(root)
+    if not done:
+        raise CheckpointError(f"{root} holds no complete checkpoint (task_NN/ directories)")
+    return done[max(done)]
+
+
+def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+    keys = []
+    for key in sorted(set(a) | set(b)):
+        if not prefix and key in _RESUME_FREE:
+            continue
+        dotted = f"{prefix}{key}"
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            keys += config_differences(va, vb, dotted + ".")
+        elif va != vb:
+            keys.append(dotted)
+    return keys
+
+
+class ContinualTrainer:
+    def __init__(self, config: CuGROConfig, method: Method | str, out_dir: str | Path,
+                 log: ProgressLog | None = None, final: bool = True):
+        """`final`: the datasets given to `run` end the sequence (the state model may be skipped on the
+        last one if `state.train_on_final_task` is false)."""
+        self.config = config
+        self.method = get_method(method) if isinstance(method, str) else method
+        self.out_dir = Path(out_dir)
+        self.log = log or ProgressLog()
+        self.final = final
+
+    # -- resume checks --------------------------------------------------------------------------
+    def _check_compatible(self, learner: CuGROLearner, path: Path, datasets: Sequence[Dataset]) -> None:
+        if learner.method.name != self.method.name:
+            raise CheckpointError(f"checkpoint {path} was trained with method '{learner.method.name}', "
+                                  f"this run uses '{self.method.name}': use another --out directory")
+        diff = config_differences(learner.config.to_dict(), self.config.to_dict())
+        if diff:
+            raise CheckpointError(f"checkpoint {path} was trained with a different config "
+                                  f"(differs in {', '.join(diff[:6])}): use another --out directory")
+        for k, record in enumerate(learner.records):
+            if k < len(datasets) and dataset_fingerprint(datasets[k]) != record.fingerprint:
+                raise CheckpointError(f"checkpoint {path} learned task {k} from another dataset than "
+                                      f"{datasets[k].spec.describe()} (fingerprint differs)")
+        if len(learner.records) > len(datasets):
+            raise CheckpointError(f"checkpoint {path} already knows {len(learner.records)} tasks, "
+                                  f"only {len(datasets)} dataset(s) given")
+
+    def _load(self, path: Path, datasets: Sequence[Dataset]) -> tuple[CuGROLearner, TaskProgress | None]:
+        learner, progress = CuGROLearner.from_checkpoint(path, self.log)   # with the stored config
+        self._check_compatible(learner, path, datasets)
+        learner.config = self.config   # only resume-free settings (logging, acting, evaluation) can differ
+        return learner, progress
+
+    # -- saving -----------------------------------------------------------------------------------
+    def _save(self, learner: CuGROLearner, progress: TaskProgress, path: Path) -> Path:
+        if not is_main_process():
+            return path
+        return write_checkpoint(path, learner.manifest(progress), learner.weights(), learner.replay_arrays(progress))
+
+    def _partial_path(self, position: int) -> Path:
+        return self.out_dir / f"{checkpoint_name(position)}.partial"
+
+    # -- the run ------------------------------------------------------------------------------------
+    def run(self, datasets: Sequence[Dataset], on_task: TaskHook | None = None,
+            on_phase: PhaseHook | None = None) -> list[Path]:
+        """Learn `datasets` in order (skipping what the run directory already holds); the checkpoints."""
+        if not datasets:
+            raise ValueError("no datasets given")
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.method.joint:
+            return [self._run_joint(datasets, on_task, on_phase)]
+        done = completed_checkpoints(self.out_dir)
+        learner: CuGROLearner | None = None
+        start = 0
+        if done:
+            last = max(done)
+            if sorted(done) != list(range(last + 1)):
+                raise CheckpointError(f"{self.out_dir}: complete checkpoints {sorted(done)} are not 0..{last}")
+            learner, _ = self._load(done[last], datasets)
+            start = last + 1
+            self.log.info(f"[{self.method.name}] resuming after task {last} from {done[last]}")
+        paths = [done[k] for k in range(start)]
+        for position in range(start, len(datasets)):
+            progress = None
+            partial = self._partial_path(position)
+            if partial.is_dir():
+                learner, progress = self._load(partial, datasets)
+                if progress is None or progress.position != position:
+                    raise CheckpointError(f"{partial} is not a phase checkpoint of task {position}")
+                self.log.info(f"[{self.method.name}] resuming task {position} after phase(s) "
+                              f"{', '.join(progress.phases_done)} from {partial}")
+            if learner is None:
+                learner = CuGROLearner(self.config, self.method, self.log)
+
+            def phase_done(lrn: CuGROLearner, prog: TaskProgress, partial=partial) -> None:
+                if not prog.complete:
+                    self._save(lrn, prog, partial)
+                if on_phase is not None:
+                    on_phase(lrn, prog, partial)
+
+            old = datasets[:position] if self.method.needs_old_datasets else None
+            progress = learner.learn_task(datasets[position], old_datasets=old,
+                                          final=self.final and position == len(datasets) - 1,
+                                          progress=progress, on_phase=phase_done)
+            path = self._save(learner, progress, self.out_dir / checkpoint_name(position))
+            shutil.rmtree(partial, ignore_errors=True)
+            self.log.info(f"[{self.method.name}] task {position} done: checkpoint {path}")
+            paths.append(path)
+            if on_task is not None:
+                on_task(position, path, learner)
+        return paths
+
+    def _run_joint(self, datasets: Sequence[Dataset], on_task: TaskHook | None, on_phase: PhaseHook | None) -> Path:
+        position = len(datasets) - 1
+        final_path = self.out_dir / checkpoint_name(position)
+        if final_path.is_dir():
+            learner, _ = self._load(final_path, datasets)
+            self.log.info(f"[{self.method.name}] already trained: {final_path}")
+            return final_path
+        partial = self._partial_path(position)
+        learner, progress = (self._load(partial, datasets) if partial.is_dir()
+                             else (CuGROLearner(self.config, self.method, self.log), None))
+
+        def phase_done(lrn: CuGROLearner, prog: TaskProgress) -> None:
+            if not prog.complete:
+                self._save(lrn, prog, partial)
+            if on_phase is not None:
+                on_phase(lrn, prog, partial)
+
+        progress = learner.learn_joint(datasets, progress=progress, on_phase=phase_done)
+        path = self._save(learner, progress, final_path)
+        shutil.rmtree(partial, ignore_errors=True)
+        if on_task is not None:
+            on_task(position, path, learner)
+        return path

@@ -1,0 +1,82 @@
+"""Evaluating a method after each learned task and assembling its row of the results.
+
+`MethodEvaluator.on_task` is a `ContinualTrainer` task hook: it evaluates the fresh checkpoint on
+every task learned so far (row i of R) and stores the row in `RUN/evaluations.json`, so a resumed
+run does not evaluate a checkpoint twice. `finish` evaluates what is still missing and returns the
+method's entry for the results document.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cugro_ros.core.cugro.checkpoint import read_manifest
+from cugro_ros.core.cugro.config import CuGROConfig
+from cugro_ros.core.cugro.loops import ProgressLog, is_main_process
+from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
+from cugro_ros.core.evaluation.report import method_result, write_json
+
+EVALUATIONS = "evaluations.json"
+
+
+class MethodEvaluator:
+    def __init__(self, method: str, run_dir: str | os.PathLike, num_tasks: int, config: CuGROConfig,
+                 log: ProgressLog | None = None, datasets: Sequence[Any] = ()):
+        self.method, self.run_dir, self.num_tasks = method, Path(run_dir), num_tasks
+        self.config = config
+        self.log = log or ProgressLog(enabled=False)
+        self.datasets = datasets
+        self.rows: dict[int, dict[str, Any]] = {}
+        self._config_key = json.dumps({"evaluation": config.to_dict()["evaluation"],
+                                       "acting": config.to_dict()["acting"]}, sort_keys=True)
+        path = self.run_dir / EVALUATIONS
+        if path.is_file():
+            stored = json.loads(path.read_text())
+            if stored.get("settings") == self._config_key:   # other evaluation settings: evaluate again
+                self.rows = {int(k): v for k, v in stored.get("rows", {}).items()}
+
+    def evaluate(self, position: int, path: str | os.PathLike) -> dict[str, Any]:
+        if position in self.rows and self.rows[position].get("checkpoint") == str(path):
+            return self.rows[position]
+        ev = self.config.evaluation
+        a = self.config.acting
+        row = evaluate_checkpoint(path, ev.episodes, ev.seed, ev.deterministic, steps=a.steps, solver=a.solver,
+                                  num_candidates=a.num_candidates, alpha=a.alpha, num_selected=a.num_selected)
+        self.rows[position] = row
+        shown = " ".join(f"{s:.3f}" if s is not None else f"{r:.1f}" for s, r in zip(row["scores"], row["returns"],
+                                                                                      strict=True))
+        self.log.info(f"[{self.method}] after task {position}: scores {shown} ({sum(row['seconds']):.1f} s)")
+        if is_main_process():
+            write_json(self.run_dir / EVALUATIONS, {"settings": self._config_key,
+                                                    "rows": {str(k): v for k, v in sorted(self.rows.items())}})
+        return row
+
+    def on_task(self, position: int, path: Path, learner=None) -> None:
+        self.evaluate(position, path)
+
+    def finish(self, checkpoints: Sequence[str | os.PathLike], write: bool = True) -> dict[str, Any]:
+        """Evaluate any checkpoint still missing; the method's results entry (and RUN/results.json)."""
+        checkpoints = [Path(c) for c in checkpoints]
+        for c in checkpoints:
+            position = int(c.name.split("_")[1])
+            self.evaluate(position, c)
+        history = read_manifest(checkpoints[-1])["history"] if checkpoints else []
+        entry = method_result(self.method, self.num_tasks, self.rows, history, [str(c) for c in checkpoints])
+        if write and is_main_process():
+            from cugro_ros.core.evaluation.report import results_document
+
+            doc = results_document({self.method: entry}, [d.spec.to_dict() for d in self.datasets],
+                                   [dataset_summary(d) for d in self.datasets], self.config.to_dict(),
+                                   self.config.evaluation.episodes, self.config.evaluation.seed)
+            write_json(self.run_dir / "results.json", doc)
+        return entry
+
+
+def dataset_summary(dataset, path: str | os.PathLike | None = None) -> dict[str, Any]:
+    return {"task": dataset.spec.to_dict(), "path": None if path is None else str(path),
+            "transitions": len(dataset), "behavior_return": dataset.behavior_return,
+            "random_return": dataset.random_return}

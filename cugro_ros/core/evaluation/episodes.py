@@ -1,0 +1,82 @@
+"""Fixed-seed evaluation episodes with batched acting.
+
+`run_episodes` keeps one env per episode (episode e reset with `seed + e`) and steps all unfinished
+ones together: one `act_batch` call (one batched diffusion pass for every env's candidates) per time
+step. This is a hand-rolled synchronous vector env: gymnasium's SyncVectorEnv would auto-reset
+finished envs, while an evaluation episode must stop at its first termination or at the horizon.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any, Protocol
+
+import numpy as np
+
+from cugro_ros.core.evaluation.metrics import normalized_score
+from cugro_ros.core.tasks import TaskSpec, make_env
+
+
+class BatchPolicy(Protocol):
+    def act_batch(self, obs: np.ndarray, task_index: int, deterministic: bool = False) -> np.ndarray: ...
+
+
+def run_episodes(policy: BatchPolicy, spec: TaskSpec, task_index: int, episodes: int, seed: int,
+                 deterministic: bool = False) -> list[float]:
+    """Returns of `episodes` episodes of `policy` acting as task `task_index` on `spec`'s env."""
+    envs = [make_env(spec) for _ in range(episodes)]
+    try:
+        obs = np.stack([np.asarray(env.reset(seed=seed + e)[0], dtype=np.float64) for e, env in enumerate(envs)])
+        returns = np.zeros(episodes)
+        active = list(range(episodes))
+        while active:
+            actions = policy.act_batch(obs[active], task_index, deterministic)
+            still = []
+            for row, e in enumerate(active):
+                o, r, terminated, truncated, _ = envs[e].step(actions[row])
+                returns[e] += float(r)
+                obs[e] = o
+                if not (terminated or truncated):
+                    still.append(e)
+            active = still
+    finally:
+        for env in envs:
+            env.close()
+    return returns.tolist()
+
+
+def evaluate_policy(policy, episodes: int, seed: int, deterministic: bool = False,
+                    tasks: list[int] | None = None) -> dict[str, Any]:
+    """Every learned task (or `tasks`) of a `CuGROPolicy`: per-task mean return and normalised score."""
+    tasks = list(range(policy.num_tasks)) if tasks is None else tasks
+    out: dict[str, Any] = {"tasks": [], "returns": [], "scores": [], "episode_returns": [], "seconds": []}
+    for k in tasks:
+        info = policy.task_info(k)
+        policy.reseed(seed + 7919 * k)   # acting draws are seeded too: the same checkpoint, the same numbers
+        start = time.perf_counter()
+        rets = run_episodes(policy, info["spec"], k, episodes, seed, deterministic)
+        mean = float(np.mean(rets))
+        out["tasks"].append(k)
+        out["returns"].append(mean)
+        out["scores"].append(normalized_score(mean, info["random_return"], info["behavior_return"]))
+        out["episode_returns"].append(rets)
+        out["seconds"].append(round(time.perf_counter() - start, 3))
+    return out
+
+
+def evaluate_checkpoint(path: str | os.PathLike, episodes: int | None = None, seed: int | None = None,
+                        deterministic: bool | None = None, **acting: Any) -> dict[str, Any]:
+    """Load a checkpoint and evaluate it on every task it knows (defaults: the config's `evaluation`)."""
+    from cugro_ros.core.cugro.policy import CuGROPolicy
+
+    policy = CuGROPolicy.from_checkpoint(path, **acting)
+    ev = policy.learner.config.evaluation
+    episodes = ev.episodes if episodes is None else episodes
+    seed = ev.seed if seed is None else seed
+    deterministic = ev.deterministic if deterministic is None else deterministic
+    result = evaluate_policy(policy, episodes, seed, deterministic)
+    result.update(checkpoint=str(path), method=policy.learner.method.name, episodes=episodes, seed=seed,
+                  deterministic=deterministic, acting=policy.describe()["acting"],
+                  specs=[t.to_dict() for t in policy.tasks])
+    return result

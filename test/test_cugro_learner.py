@@ -1,0 +1,153 @@
+"""Algorithm 1 at the `test` profile: pseudo samples, distillation, the methods, determinism."""
+
+import numpy as np
+import pytest
+import torch
+
+from cugro_ros.core.cugro.config import load_config
+from cugro_ros.core.cugro.learner import CuGROLearner, LearnerError
+from cugro_ros.core.cugro.methods import METHODS
+from cugro_ros.core.cugro.rollouts import scripted_dataset
+from cugro_ros.core.tasks import reference_tasks
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def datasets():
+    specs = reference_tasks("halfcheetah_vel", 3)
+    return [scripted_dataset(s, 400, seed=i) for i, s in enumerate(specs)]
+
+
+def _run(method, datasets, n=2, overrides=None, hook=None):
+    learner = CuGROLearner(load_config("test", overrides), method)
+    if method == "multitask":
+        learner.learn_joint(datasets[:n], on_phase=hook)
+    else:
+        for i in range(n):
+            learner.learn_task(datasets[i], old_datasets=datasets[:i], on_phase=hook)
+    return learner
+
+
+def _capture_replay(store):
+    def hook(learner, progress):
+        if progress.replay:
+            store[(progress.position, progress.phases_done[-1])] = {k: v.copy() for k, v in progress.replay.items()}
+    return hook
+
+
+def test_pseudo_sample_counts_and_conditions(datasets):
+    config = load_config("test")
+    learner = CuGROLearner(config, "cugro")
+    calls = []
+    replay = {}
+    learner.learn_task(datasets[0])
+    learner.learn_task(datasets[1])
+    original = learner.state_model.sample
+
+    def spy(task_id, n, **kw):
+        calls.append((int(task_id), int(n)))
+        return original(task_id, n, **kw)
+
+    learner.state_model.sample = spy
+    learner.learn_task(datasets[2], on_phase=_capture_replay(replay))
+    n = round(config.replay.pseudo_ratio * len(datasets[2]))
+    # p(s | k) is asked for old tasks 0 and 1 only, N = pseudo_ratio * |D_K| each (in generation batches)
+    assert sorted({k for k, _ in calls}) == [0, 1]
+    assert {k: sum(c for kk, c in calls if kk == k) for k in (0, 1)} == {0: n, 1: n}
+    r = replay[(2, "replay")]
+    assert r["states"].shape == (2 * n, datasets[2].obs_dim) and r["actions"].shape == (2 * n, datasets[2].act_dim)
+    assert np.bincount(r["heads"]).tolist() == [n, n]
+    # pseudo states lie in their task's box; pseudo actions in the data's action box
+    for k in (0, 1):
+        rows = r["heads"] == k
+        box = learner.records[k].state_norm
+        assert np.all(r["states"][rows] >= box.low - 1e-6) and np.all(r["states"][rows] <= box.high + 1e-6)
+    assert np.all(np.abs(r["actions"]) <= 1.0 + 1e-6)
+    # labels are the frozen critic's heads 0/1 on the pseudo pairs
+    assert "labels" in r and r["labels"].shape == (2 * n,)
+    stats = learner.history[-1]["phases"]
+    assert stats["replay"]["pseudo_samples"] == 2 * n and stats["replay"]["pseudo_per_s"] > 0
+    assert stats["critic"]["distilled_heads"] == [0, 1]
+    assert stats["state"]["rows"] == len(datasets[2]) + 2 * n      # real + pseudo, uniform over the union
+
+
+def _head_mse(learner, replay, head):
+    rows = replay["heads"] == head
+    s, a = learner.frame.normalize(replay["states"][rows], replay["actions"][rows], replay["heads"][rows])
+    with torch.no_grad():
+        q = learner.critic(torch.as_tensor(s, dtype=torch.float32), torch.as_tensor(a, dtype=torch.float32), head)
+    return float(np.mean((q.numpy() - replay["labels"][rows]) ** 2))
+
+
+def test_old_heads_are_distilled_and_the_new_head_is_fitted(datasets):
+    overrides = {"critic.steps": 400, "critic.lr": 3e-3}
+    results = {}
+    for lam in (1.0, 0.0):
+        replay = {}
+        learner = _run("cugro", datasets, 2, {**overrides, "critic.distill_lambda": lam}, _capture_replay(replay))
+        pairs = replay[(1, "relabel")]                        # the pairs and Q_old^0 labels the critic saw
+        results[lam] = _head_mse(learner, pairs, 0)
+        # the new head fits task 1's normalised Monte-Carlo targets (unit variance; noisy returns of a
+        # noisy policy, so not to zero)
+        s, a = learner.frame.normalize(datasets[1].obs, datasets[1].actions, np.ones(len(datasets[1]), int))
+        with torch.no_grad():
+            q1 = learner.critic(torch.as_tensor(s, dtype=torch.float32), torch.as_tensor(a, dtype=torch.float32), 1)
+        target = learner.mc_targets(datasets[1], 1)
+        assert float(np.mean((q1.numpy() - target) ** 2)) < 0.6 * float(np.var(target))
+    # with lambda = 1 head 0 stays close to the old critic on the pseudo pairs; with lambda = 0 it drifts
+    assert results[1.0] < 0.02
+    assert results[1.0] < results[0.0] / 3
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_every_method_learns_a_two_task_sequence(datasets, method):
+    replay = {}
+    learner = _run(method, datasets, 2, hook=_capture_replay(replay))
+    assert learner.num_tasks == 2 and learner.critic.num_heads == 2
+    assert learner.act_batch(datasets[0].obs[:3], 0).shape == (3, datasets[0].act_dim)
+    assert (learner.state_model is not None) == (method in ("cugro", "no_distill"))
+    r = replay.get((1, "replay"))
+    if method == "finetune":
+        assert r is None                                                  # no replay at all
+    elif method in ("oracle", "multitask"):
+        np.testing.assert_array_equal(r["states"], datasets[0].obs)      # the real old data
+        np.testing.assert_allclose(r["labels"], learner.mc_targets(datasets[0], 0))
+    elif method == "noise":
+        box = learner.records[0].state_norm
+        z = box.normalize(r["states"])
+        assert np.all(np.abs(z) <= 1 + 1e-9) and abs(float(z.mean())) < 0.1  # N(0,1) clipped, in task 0's box
+    if method == "no_distill":
+        assert "labels" not in r and learner.history[-1]["phases"]["critic"]["distilled_heads"] == []
+    with pytest.raises(LearnerError, match="task index 2 has not been learned"):
+        learner.act_batch(datasets[0].obs[:1], 2)
+
+
+def test_oracle_needs_the_old_datasets(datasets):
+    learner = CuGROLearner(load_config("test"), "oracle")
+    learner.learn_task(datasets[0])
+    with pytest.raises(LearnerError, match="pass the 1 old dataset"):
+        learner.learn_task(datasets[1])
+    with pytest.raises(LearnerError, match="not the dataset task 0 was learned from"):
+        learner.learn_task(datasets[1], old_datasets=[datasets[2]])
+
+
+def test_two_runs_give_identical_weights(datasets):
+    a = _run("cugro", datasets, 2).weights()
+    b = _run("cugro", datasets, 2).weights()
+    assert a.keys() == b.keys() == {"behavior", "state", "critic"}
+    for name in a:
+        for key in a[name]:
+            assert torch.equal(a[name][key], b[name][key]), f"{name}.{key} differs between two seeded runs"
+    c = CuGROLearner(load_config("test", {"seed": 1}), "cugro")
+    c.learn_task(datasets[0])
+    assert not torch.equal(c.weights()["critic"]["heads.0.weight"], a["critic"]["heads.0.weight"])
+
+
+def test_global_frame_grows_and_task_frame_keeps_per_task_boxes(datasets):
+    learner = _run("finetune", datasets, 2)
+    g = learner.frame.global_state
+    for r in learner.records:
+        assert np.all(g.low <= r.state_norm.low) and np.all(g.high >= r.state_norm.high)
+    t = _run("finetune", datasets, 2, {"normalization.policy_frame": "task"})
+    assert t.frame.state_norm(1) is t.records[1].state_norm
