@@ -223,6 +223,31 @@ def test_lockstep_stream_equals_in_process_rollout_across_episodes_and_a_task_sw
     np.testing.assert_array_equal(np.stack(d.transitions[-2:]), np.stack(vec1[:2]))
 
 
+def test_late_acting_node_gets_the_pending_observation_once_and_pause_holds_the_action(harness):
+    h = harness(horizon=HORIZON, seed=SEED)
+    d = h.driver
+    h.spin_until(lambda: len(d.obs) == 1, what="the first observation")
+    late = Driver(h.context, name="late_policy")  # joins after the observation was published
+    h.executor.add_node(late)
+    try:
+        h.spin_until(lambda: len(late.obs) == 1, what="the latched observation for the late node")
+        h.spin_for(0.2)
+        assert len(late.obs) == 1 and len(d.obs) == 1, "replayed once to the late node, no duplicate to others"
+        np.testing.assert_array_equal(late.obs[0], d.obs[0])
+        h.spin_until(lambda: late.action_pub.get_subscription_count() > 0, what="late node's action match")
+        assert h.call(SetBool, "/simulator/pause", SetBool.Request(data=True)).success
+        late.act(np.full(6, 0.25))
+        h.spin_for(0.2)
+        assert d.transitions == [], "paused: no step"
+        assert h.call(SetBool, "/simulator/pause", SetBool.Request(data=False)).success
+        h.spin_until(lambda: len(d.transitions) == 1 and len(late.obs) == 2, what="the held action stepped")
+        want = expected_rollout(reference_tasks("halfcheetah_vel", 1, horizon=HORIZON)[0], SEED, [np.full(6, 0.25)])
+        np.testing.assert_array_equal(d.transitions[0], want[1][0])
+    finally:
+        h.executor.remove_node(late)
+        late.destroy_node()
+
+
 def test_bad_actions_are_rejected_counted_and_the_node_still_steps(harness):
     h = harness(horizon=HORIZON, seed=SEED, diagnostics_period_s=0.1)
     d = h.driver
@@ -369,9 +394,12 @@ def test_installed_executable_publishes_and_exits_cleanly(rclpy_context, sig):
     assert "Traceback" not in err, err
 
 
-def test_invalid_startup_configuration_exits_1_with_the_reason():
+@pytest.mark.parametrize("override, reason", [("task_file:=missing_tasks.yaml", "missing_tasks.yaml"),
+                                              ("rate_hz:=50", "rate_hz"), ("mode:=turbo", "mode must be one of")],
+                         ids=["missing-file", "int-for-double", "bad-mode"])
+def test_invalid_startup_configuration_exits_1_with_the_reason(override, reason):
     result = subprocess.run(
-        [sys.executable, "-m", "cugro_ros.nodes.simulator", "--ros-args", "-p", "task_file:=missing_tasks.yaml"],
+        [sys.executable, "-m", "cugro_ros.nodes.simulator", "--ros-args", "-p", override],
         env=_subprocess_env() | {"PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=30)
     assert result.returncode == 1, result.stderr
-    assert "missing_tasks.yaml" in result.stderr and "Traceback" not in result.stderr
+    assert reason in result.stderr and "Traceback" not in result.stderr, result.stderr

@@ -40,6 +40,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -298,8 +299,9 @@ class SimulatorNode(Node):
         # The spec is published before anything of the new task, and it is latched for late joiners.
         self._task_pub.publish(common.task_msg(spec))
         self._publish_clock()
-        self._phase = self.SETTLING if settle and self._cfg.switch_settle_s > 0 else self.STARTING
-        self._settle_until = time.monotonic() + self._cfg.switch_settle_s
+        settling = settle and self._cfg.switch_settle_s > 0
+        self._phase = self.SETTLING if settling else self.STARTING
+        self._settle_until = time.monotonic() + (self._cfg.switch_settle_s if settling else 0.0)
         self.get_logger().info(
             f"task {spec.index + 1}/{len(self._tasks)} {spec.describe()} ({spec.env_id}, horizon {spec.horizon}, "
             f"seed {self._cfg.seed}, dt {self._sim.dt:g} s), mode {self._cfg.mode}")
@@ -499,7 +501,8 @@ def main(args: list[str] | None = None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ConfigError, TaskSpecError) as exc:
+    except (ConfigError, TaskSpecError, ParameterException) as exc:
+        # A bad value given at start (-p / --params-file): say which, no traceback.
         print(f"simulator: invalid configuration: {exc}", file=sys.stderr)
         return 1
     finally:
