@@ -12,7 +12,8 @@ from cugro_ros.core.collect import (
     ConfigError,
     collect_task,
     collect_tasks,
-    load_npz_dataset,
+    collection_metadata,
+    load_dataset,
     load_profile,
     save_dataset,
     task_seed,
@@ -66,24 +67,24 @@ def test_same_seed_same_dataset(cheetah_dataset):
 
 def test_save_and_load_round_trip(tmp_path, cheetah_dataset):
     path = save_dataset(cheetah_dataset, tmp_path)
-    assert path.name == "halfcheetah_vel_task00.npz" and not list(tmp_path.glob("*.tmp*"))
-    back = load_npz_dataset(path)
-    assert back.spec == cheetah_dataset.spec and back.metadata == cheetah_dataset.metadata
+    assert path.name == "task000_halfcheetah_vel.mcap" and [p.name for p in tmp_path.iterdir()] == [path.name]
+    back = load_dataset(path)
+    assert back.spec == cheetah_dataset.spec
     for name in ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "step"):
         np.testing.assert_array_equal(getattr(back, name), getattr(cheetah_dataset, name))
         assert getattr(back, name).dtype == getattr(cheetah_dataset, name).dtype
-    assert back.behavior_return == cheetah_dataset.behavior_return
+    assert (back.behavior_return, back.random_return) == (cheetah_dataset.behavior_return,
+                                                          cheetah_dataset.random_return)
+    assert collection_metadata(path) == json.loads(json.dumps(cheetah_dataset.metadata))
+    assert back.metadata["agent"] == "td3"
+    save_dataset(cheetah_dataset, tmp_path)  # a second collection of the task replaces the file
 
 
 def test_bad_dataset_files_are_named(tmp_path):
-    junk = tmp_path / "junk.npz"
-    junk.write_bytes(b"not a zip")
-    with pytest.raises(DatasetError, match="junk.npz"):
-        load_npz_dataset(junk)
-    partial = tmp_path / "partial.npz"
-    np.savez(partial, obs=np.zeros((2, 3)))
-    with pytest.raises(DatasetError, match=r"partial.npz: missing field\(s\) \['actions'"):
-        load_npz_dataset(partial)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file")
+    with pytest.raises(DatasetError, match="junk.mcap"):
+        load_dataset(junk)
 
 
 def test_profiles(tmp_path):
@@ -109,7 +110,7 @@ def test_sac_families_and_parallel_jobs_match_in_process(tmp_path):
     results = collect_tasks(specs, config, base_seed=3, out_dir=tmp_path, jobs=2)
     assert [r["agent"] for r in results] == ["sac", "sac"]
     for spec, result in zip(specs, results, strict=True):
-        from_file = load_npz_dataset(result["path"])
+        from_file = load_dataset(result["path"])
         direct = collect_task(spec, config, seed=3)
         np.testing.assert_array_equal(from_file.actions, direct.actions)
         np.testing.assert_array_equal(from_file.rewards, direct.rewards)
@@ -122,8 +123,8 @@ def test_cli_collect_writes_one_file_per_task(tmp_path, capsys):
                      "--warmup-steps", "30", "--horizon", "30", "--out", str(tmp_path), "--seed", "1"])
     assert rc == 0
     files = sorted(p.name for p in tmp_path.iterdir())
-    assert files == ["halfcheetah_vel_task00.npz", "halfcheetah_vel_task01.npz"]
-    d = load_npz_dataset(tmp_path / files[1])
+    assert files == ["task000_halfcheetah_vel.mcap", "task001_halfcheetah_vel.mcap"]
+    d = load_dataset(tmp_path / files[1])
     assert len(d) == 60 and d.spec.params == {"goal_velocity": 0.45} and d.metadata["profile"] == "test"
     assert "behavior return" in capsys.readouterr().out
     assert cugro_main(["collect", "--family", "nope", "--out", str(tmp_path)]) == 2

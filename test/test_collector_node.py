@@ -20,7 +20,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
-from cugro_ros.core.collect import collect_task, load_npz_dataset, load_profile
+from cugro_ros.core.collect import collect_task, load_dataset, load_profile
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
 from cugro_ros.core.transition import TransitionLayout
 from cugro_ros.nodes import common
@@ -77,7 +77,7 @@ def test_collector_learns_the_simulator_stream_and_matches_in_process(rclpy_cont
     sim = SimulatorNode(context=rclpy_context, parameter_overrides=[
         Parameter("family", value="halfcheetah_vel"), Parameter("num_tasks", value=2),
         Parameter("horizon", value=HORIZON), Parameter("seed", value=SEED), Parameter("switch_settle_s", value=0.05)])
-    collector = _collector(rclpy_context, output_dir=str(tmp_path), exit_when_done=True)
+    collector = _collector(rclpy_context, output_dir=str(tmp_path), exit_when_done=True, diagnostics_period_s=0.1)
     listener = Listener(rclpy_context)
     executor = SingleThreadedExecutor(context=rclpy_context)
     for node in (sim, collector, listener):
@@ -85,6 +85,8 @@ def test_collector_learns_the_simulator_stream_and_matches_in_process(rclpy_cont
     try:
         _spin_until(executor, lambda: collector.finished, 30.0, "the collector to finish both tasks")
         _spin_until(executor, lambda: len(listener.done) == 2, 5.0, "two ~/done reports")
+        _spin_until(executor, lambda: any(d["state"] == "done" for d in listener.diagnostics), 5.0,
+                    "a diagnostics report of the finished collector")
     finally:
         executor.shutdown()
         for node in (sim, collector, listener):
@@ -96,7 +98,7 @@ def test_collector_learns_the_simulator_stream_and_matches_in_process(rclpy_cont
     for k, spec in enumerate(reference_tasks("halfcheetah_vel", 2, horizon=HORIZON)):
         report = listener.done[k]
         assert TaskSpec.from_dict(report["task"]) == spec and report["foreign_transitions"] == 0
-        data = load_npz_dataset(report["path"])
+        data = load_dataset(report["path"])
         rows = slice(k * STEPS, (k + 1) * STEPS)
         # What the collector learned from is exactly what the simulator published...
         np.testing.assert_array_equal(data.obs, published["obs"][rows])
@@ -112,8 +114,9 @@ def test_collector_learns_the_simulator_stream_and_matches_in_process(rclpy_cont
         np.testing.assert_array_equal(data.obs, direct.obs)
         assert data.behavior_return == direct.behavior_return and data.random_return == direct.random_return
     assert sim.get_parameter("task_index").value == 1
-    states = {d["_message"] for d in listener.diagnostics}
-    assert states & {"collecting", "evaluating", "done"}, states
+    last = [d for d in listener.diagnostics if d["state"] == "done"][-1]
+    assert last["tasks_done"] == "2" and last["steps"] == str(STEPS) and last["bad_transitions"] == "0"
+    assert float(last["last_episode_return"]) < 0  # halfcheetah_vel rewards are never positive
 
 
 class FakeSimulator(Node):
@@ -208,8 +211,8 @@ def test_installed_executables_collect_a_sequence(tmp_path):
         _, sim_err = sim.communicate(timeout=10)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "collection finished: the simulator has no next task" in done.stderr, done.stderr[-2000:]
-    files = sorted(tmp_path.glob("*.npz"))
-    assert [f.name for f in files] == ["hopper_vel_task00.npz", "hopper_vel_task01.npz"]
-    data = load_npz_dataset(files[1])
+    files = sorted(tmp_path.glob("*.mcap"))
+    assert [f.name for f in files] == ["task000_hopper_vel.mcap", "task001_hopper_vel.mcap"]
+    data = load_dataset(files[1])
     assert len(data) == 60 and data.metadata["agent"] == "sac" and data.spec.params == {"goal_velocity": 0.3}
     assert sim.returncode == 0, sim_err[-2000:]

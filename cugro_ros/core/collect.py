@@ -14,7 +14,6 @@ profiles `config/collect_<name>.yaml` (see docs/collection.md).
 
 from __future__ import annotations
 
-import json
 import math
 import multiprocessing
 import os
@@ -31,6 +30,7 @@ import numpy as np
 from cugro_ros.core.agents import AgentLoop, make_agent, make_config, resolve_agent
 from cugro_ros.core.agents import config_dict as agent_config_dict
 from cugro_ros.core.data import Dataset, DatasetError
+from cugro_ros.core.data.mcap_io import dataset_file_name, dataset_info, read_dataset, write_dataset
 from cugro_ros.core.simulation import TaskSimulator
 from cugro_ros.core.tasks import TaskSpec
 
@@ -323,51 +323,32 @@ def collect_task(spec: TaskSpec, config: CollectConfig, seed: int, progress: boo
 
 
 def save_dataset(dataset: Dataset, out_dir: str | os.PathLike) -> Path:
-    """Write `dataset` into `out_dir` as `<family>_task<index>.npz`; returns the file's path.
+    """Write `dataset` into `out_dir` as the project's MCAP dataset file; returns its path.
 
-    `.npz` until the MCAP dataset writer (cugro_ros/core/data/mcap_io.py) lands: switching is
-    this function's body only.
+    The file is the one the recorder writes (core/data/mcap_io.py, docs/datasets.md), named
+    `task<index>_<family>.mcap`; an existing file of that name is replaced. The collection
+    metadata (agent, hyperparameters, seeds, per-episode returns...) is stored as the file's
+    `user_metadata`: `collection_metadata(path)` reads it back.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{dataset.spec.family}_task{dataset.spec.index:02d}.npz"
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(
-        tmp, obs=dataset.obs, actions=dataset.actions, rewards=dataset.rewards, next_obs=dataset.next_obs,
-        terminated=dataset.terminated, truncated=dataset.truncated, episode=dataset.episode, step=dataset.step,
-        behavior_return=np.float64(dataset.behavior_return), random_return=np.float64(dataset.random_return),
-        spec=np.array(dataset.spec.to_json()), metadata=np.array(json.dumps(dataset.metadata, sort_keys=True)),
-    )
-    tmp.replace(path)  # never leave a half-written file under the final name
-    return path
+    return write_dataset(out / dataset_file_name(dataset.spec), dataset, overwrite=True)
 
 
-_NPZ_ARRAYS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "step")
+def load_dataset(path: str | os.PathLike) -> Dataset:
+    """A collected dataset file, validated, with `metadata` = its collection metadata."""
+    dataset = read_dataset(path)
+    dataset.metadata = {**dataset.metadata, **collection_metadata(path)}
+    return dataset
 
 
-def load_npz_dataset(path: str | os.PathLike) -> Dataset:
-    """Read a file written by `save_dataset` (no pickle); errors name the file and the field."""
-    path = Path(path)
-    try:
-        archive = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not a readable .npz dataset: {exc}") from exc
-    with archive:
-        missing = [k for k in (*_NPZ_ARRAYS, "spec", "metadata", "behavior_return", "random_return")
-                   if k not in archive.files]
-        if missing:
-            raise DatasetError(f"{path}: missing field(s) {missing}")
-        try:
-            spec = TaskSpec.from_json(str(archive["spec"]))
-            metadata = json.loads(str(archive["metadata"]))
-        except ValueError as exc:
-            raise DatasetError(f"{path}: field 'spec'/'metadata' is invalid: {exc}") from exc
-        arrays = {k: archive[k] for k in _NPZ_ARRAYS}
-        try:
-            return Dataset(spec=spec, **arrays, behavior_return=float(archive["behavior_return"]),
-                           random_return=float(archive["random_return"]), metadata=metadata)
-        except DatasetError as exc:
-            raise DatasetError(f"{path}: {exc}") from exc
+def collection_metadata(path: str | os.PathLike) -> dict[str, Any]:
+    """What `finish_dataset` recorded (agent, hyperparameters, seeds, returns, wall time) for a file."""
+    meta = dataset_info(path)["metadata"].get("cugro_dataset", {})
+    user = meta.get("user_metadata", {})
+    if not isinstance(user, dict):
+        raise DatasetError(f"{path}: user_metadata is not a JSON object")
+    return user
 
 
 # --------------------------------------------------------------------------------------------
