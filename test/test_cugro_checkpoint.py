@@ -51,7 +51,8 @@ def test_round_trip(trained, datasets):
     assert all("seconds" in s for s in manifest["history"][-1]["phases"].values())
     learner, progress = CuGROLearner.from_checkpoint(paths[-1])
     assert progress is None and learner.num_tasks == 2
-    weights = {name: torch.load(paths[-1] / f"{name}.pt", weights_only=True) for name in ("behavior", "state", "critic")}
+    weights = {name: torch.load(paths[-1] / f"{name}.pt", weights_only=True)
+               for name in ("behavior", "state", "critic")}
     _same_weights(learner.weights(), weights)
     for a, b in zip(learner.records, manifest["tasks"], strict=True):
         assert a.state_norm.to_dict() == b["state_normalizer"] and a.returns.to_dict() == b["return_stats"]
