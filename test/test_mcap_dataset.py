@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +57,8 @@ def test_round_trip_real_rollout(tmp_path: Path, hopper_ds: Dataset):
     assert_same(back, hopper_ds)
     assert back.behavior_return == -12.5 and back.random_return == -300.25
     assert back.metadata["per_file"][0]["seq_gaps"] == 0
-    np.testing.assert_array_equal(back.metadata["seq"], np.arange(len(hopper_ds)))
+    assert back.metadata["per_file"][0]["seq_range"] == [0, len(hopper_ds) - 1]
+    json.dumps(back.metadata)  # plain JSON, so it can travel on with the dataset
     info = dataset_info(path)
     assert info["transitions"] == len(hopper_ds)
     assert info["chunks"] == -(-(len(hopper_ds) + 1) // 128)  # the task message shares the first chunk

@@ -8,6 +8,8 @@ its heavy dependencies inside `run` so that `cugro --help` stays fast.
 COMMAND_MODULES = [
     "tasks",
     "collect",
+    "dataset",
+    "replay",
     "train",
     "evaluate",
     "benchmark_continual",

@@ -114,7 +114,8 @@ class DatasetWriter:
                  chunk_transitions: int = DEFAULT_CHUNK_TRANSITIONS,
                  task_qos: list[dict[str, Any]] | None = None, transition_qos: list[dict[str, Any]] | None = None,
                  type_hashes: dict[str, str] | None = None, channel_metadata: dict[str, dict[str, str]] | None = None,
-                 source: str = "write_dataset", overwrite: bool = False):
+                 source: str = "write_dataset", task_metadata: dict[str, str] | None = None,
+                 overwrite: bool = False):
         self.path = Path(path)
         self.spec = spec
         self.task_topic, self.transition_topic = task_topic, transition_topic
@@ -136,6 +137,7 @@ class DatasetWriter:
             "task_spec": spec.to_json(), "family": spec.family, "task_index": str(spec.index),
             "env_id": spec.env_id, "horizon": str(spec.horizon), "task_topic": task_topic,
             "transition_topic": transition_topic, "created_unix_ns": str(self.created_ns),
+            **(task_metadata or {}),
         })
         self.cdr: cdr_mod.TransitionCdr | None = None
         self.count = 0

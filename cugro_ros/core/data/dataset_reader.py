@@ -47,7 +47,7 @@ class _FileData:
     dataset_meta: dict[str, Any] = field(default_factory=dict)
 
 
-def _find_channel(f: McapFile, type_name: str, topic: str | None, default_topic: str) -> Channel:
+def find_channel(f: McapFile, type_name: str, topic: str | None, default_topic: str) -> Channel:
     """The channel of `topic` (from the file's metadata) or, without metadata, the one whose last
     name component matches `default_topic` (so namespaced recordings read too)."""
     base = default_topic.rsplit("/", 1)[-1]
@@ -112,9 +112,9 @@ def _read_file(path: PathLike, validate_crcs: bool) -> _FileData:
             meta = f.metadata_dict()
             task_meta = meta.get(TASK_METADATA, {})
             dataset_meta = {k: _json_field(meta[DATASET_METADATA], k) for k in meta.get(DATASET_METADATA, {})}
-            tr = _find_channel(f, msg_defs.FLOAT64_MULTI_ARRAY, task_meta.get("transition_topic"),
+            tr = find_channel(f, msg_defs.FLOAT64_MULTI_ARRAY, task_meta.get("transition_topic"),
                                DEFAULT_TRANSITION_TOPIC)
-            task = _find_channel(f, msg_defs.STRING, task_meta.get("task_topic"), DEFAULT_TASK_TOPIC)
+            task = find_channel(f, msg_defs.STRING, task_meta.get("task_topic"), DEFAULT_TASK_TOPIC)
             spec = _spec_of(f, task, task_meta)
             count = f.channel_count(tr.id)
             if count is None:
@@ -214,7 +214,7 @@ def read_dataset(paths: PathLike | Iterable[PathLike], *, validate_crcs: bool = 
         seq = p["seq"]
         steps = np.diff(seq)
         per_file.append({
-            "path": str(fd.path), "transitions": len(fd.data),
+            "path": str(fd.path), "transitions": len(fd.data), "seq_range": [int(seq[0]), int(seq[-1])],
             "seq_gaps": int(np.sum(steps[steps > 1] - 1)), "seq_resets": int(np.sum(steps < 1)),
             "log_time_ns": [int(fd.log_times[0]), int(fd.log_times[-1])],
             "writer": fd.task_meta.get("writer", ""), "source": fd.task_meta.get("source", ""),
@@ -228,7 +228,8 @@ def read_dataset(paths: PathLike | Iterable[PathLike], *, validate_crcs: bool = 
         episode=cat("episode").astype(np.int64), step=cat("step").astype(np.int64),
         behavior_return=returns["behavior_return"], random_return=returns["random_return"],
         metadata={"files": [str(fd.path) for fd in files], "per_file": per_file,
-                  "seq": cat("seq").astype(np.int64), "transition_layout": first.cdr.layout.dims()},
+                  "transition_layout": [list(d) for d in first.cdr.layout.dims()],
+                  "first_seq": [int(p["seq"][0]) for p in parts]},
     )
 
 

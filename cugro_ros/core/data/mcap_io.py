@@ -11,6 +11,7 @@ The format is described in dataset_format.py and docs/datasets.md.
 from cugro_ros.core.data.dataset import Dataset, DatasetError
 from cugro_ros.core.data.dataset_format import DatasetWriter, dataset_file_name, write_dataset
 from cugro_ros.core.data.dataset_reader import dataset_info, read_dataset
+from cugro_ros.core.data.recover import RecoveryReport, recover_file
 
-__all__ = ["Dataset", "DatasetError", "DatasetWriter", "dataset_file_name", "dataset_info", "read_dataset",
-           "write_dataset"]
+__all__ = ["Dataset", "DatasetError", "DatasetWriter", "RecoveryReport", "dataset_file_name", "dataset_info",
+           "read_dataset", "recover_file", "write_dataset"]

@@ -129,7 +129,7 @@ class McapWriter:
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int,
                          metadata: dict[str, str] | None = None) -> int:
-        if schema_id not in self._schemas:
+        if schema_id != 0 and schema_id not in self._schemas:
             raise ValueError(f"unknown schema id {schema_id}")
         channel_id = len(self._channels) + 1
         channel = Channel(id=channel_id, topic=topic, message_encoding=message_encoding, schema_id=schema_id,

@@ -1,0 +1,124 @@
+"""`cugro dataset info|recover|export`: inspect, repair and convert MCAP dataset files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+NAME = "dataset"
+HELP = "inspect (info), finish a killed recording (recover) or convert (export) MCAP dataset files"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    info = sub.add_parser("info", help="what a dataset file holds (task, counts, dims, chunks, QoS, returns)")
+    info.add_argument("files", nargs="+", metavar="FILE")
+    info.add_argument("--json", action="store_true", help="print one JSON object per file")
+    info.add_argument("--check", action="store_true", help="also read every transition (full validation)")
+    rec = sub.add_parser("recover", help="write a finished copy of a file whose writer was killed "
+                                         "(every complete chunk is kept)")
+    rec.add_argument("file", metavar="FILE")
+    rec.add_argument("-o", "--output", help="output file (default: FILE with .recovered.mcap)")
+    rec.add_argument("--in-place", action="store_true", help="replace FILE with the recovered file")
+    rec.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    exp = sub.add_parser("export", help="read one task's files and write them as one .npz (no pickle)")
+    exp.add_argument("files", nargs="+", metavar="FILE")
+    exp.add_argument("-o", "--output", required=True, help="output .npz path")
+
+
+def run(args: argparse.Namespace) -> int:
+    from cugro_ros.core.data.dataset import DatasetError
+
+    try:
+        return {"info": _info, "recover": _recover, "export": _export}[args.action](args)
+    except (DatasetError, FileExistsError, OSError) as exc:
+        print(f"cugro dataset {args.action}: {exc}", file=sys.stderr)
+        return 1
+
+
+def _fmt(value) -> str:
+    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:g}" \
+        if isinstance(value, float) else str(value)
+
+
+def _info(args: argparse.Namespace) -> int:
+    from cugro_ros.core.data.dataset import DatasetError
+    from cugro_ros.core.data.mcap_io import dataset_info, read_dataset
+
+    status = 0
+    for path in args.files:
+        try:
+            info = dataset_info(path)
+            if args.check:
+                ds = read_dataset(path)
+                info["check"] = {"transitions": len(ds), "episodes": int(len(set(ds.episode.tolist()))),
+                                 "seq_gaps": ds.metadata["per_file"][0]["seq_gaps"]}
+        except DatasetError as exc:
+            print(f"{path}: {exc}", file=sys.stderr)
+            status = 1
+            continue
+        if args.json:
+            print(json.dumps(info, sort_keys=True, default=str))
+            continue
+        task = info["metadata"].get("cugro_task", {})
+        ds_meta = info["metadata"].get("cugro_dataset", {})
+        spec = task.get("task_spec", {})
+        print(f"{info['path']}")
+        print(f"  task          {spec.get('family', '?')}[{spec.get('index', '?')}] {spec.get('params', {})} "
+              f"({task.get('env_id', '?')}, horizon {spec.get('horizon', '?')})")
+        print(f"  transitions   {info.get('transitions', 0)}  obs_dim {ds_meta.get('obs_dim', '?')}  "
+              f"act_dim {ds_meta.get('act_dim', '?')}  episodes {ds_meta.get('episodes', '?')}")
+        print(f"  returns       behavior {_fmt(ds_meta.get('behavior_return'))}  "
+              f"random {_fmt(ds_meta.get('random_return'))}")
+        print(f"  seq           {ds_meta.get('first_seq')}..{ds_meta.get('last_seq')}  "
+              f"missing {ds_meta.get('seq_gaps', '?')}  rejected {ds_meta.get('rejected', '?')}"
+              + ("  (recovered)" if ds_meta.get("recovered") else ""))
+        per = info.get("bytes_per_transition")
+        print(f"  file          {info['bytes']} bytes, {info['chunks']} chunks ({','.join(info['compression'])})"
+              + (f", {per:.1f} bytes/transition" if per else "") + f", {_fmt(info['duration_s'])} s recorded")
+        print(f"  writer        {info['library']} ({task.get('source', '?')})")
+        for c in info["channels"]:
+            q = c["qos"][0] if c["qos"] else {}
+            print(f"  channel       {c['topic']} {c['type']} {c['messages']} msgs, "
+                  f"{q.get('reliability', '?')}/{q.get('durability', '?')}")
+        if "check" in info:
+            print(f"  check         read {info['check']['transitions']} transitions: ok")
+    return status
+
+
+def _recover(args: argparse.Namespace) -> int:
+    from cugro_ros.core.data.mcap_io import recover_file
+
+    output = args.file if args.in_place else args.output
+    report = recover_file(args.file, output, overwrite=args.force or args.in_place)
+    print(f"{report.output}: kept {report.transitions} transitions from {report.chunks} complete chunks "
+          f"({report.messages} messages)")
+    if report.was_finished:
+        print(f"  {report.source} was already finished; it was rewritten as it is")
+    else:
+        print(f"  {report.source}: {report.stopped_because}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    import os
+    from pathlib import Path
+
+    import numpy as np
+
+    from cugro_ros.core.data.mcap_io import read_dataset
+
+    ds = read_dataset(args.files)
+    out = Path(args.output)
+    if out.suffix != ".npz":
+        out = out.with_suffix(".npz")
+    tmp = out.with_name(f".{out.name}.partial.npz")
+    np.savez(tmp, obs=ds.obs, actions=ds.actions, rewards=ds.rewards, next_obs=ds.next_obs,
+             terminated=ds.terminated, truncated=ds.truncated, episode=ds.episode, step=ds.step,
+             behavior_return=np.float64(ds.behavior_return), random_return=np.float64(ds.random_return),
+             spec=np.array(ds.spec.to_json()), metadata=np.array(json.dumps(ds.metadata, sort_keys=True)))
+    os.replace(tmp, out)
+    print(f"{out}: {len(ds)} transitions of {ds.spec.describe()} from {len(args.files)} file(s)")
+    return 0
