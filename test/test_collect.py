@@ -56,6 +56,7 @@ def test_reference_returns_are_recorded(cheetah_dataset):
     assert d.behavior_return == pytest.approx(np.mean(meta["behavior_returns"]))
     assert d.behavior_return != d.random_return
     assert meta["hyperparameters"]["policy_delay"] == 2 and meta["seed"] == 7 and meta["wall_time_s"] > 0
+    assert all(meta[k] > 0 for k in ("steps_per_s", "warmup_steps_per_s", "learning_steps_per_s"))
     json.dumps(meta)  # JSON-serialisable as stored
 
 

@@ -20,6 +20,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
+from cugro_ros.cli import main as cugro_main
 from cugro_ros.core.collect import collect_task, load_dataset, load_profile
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
 from cugro_ros.core.transition import TransitionLayout
@@ -216,3 +217,17 @@ def test_installed_executables_collect_a_sequence(tmp_path):
     data = load_dataset(files[1])
     assert len(data) == 60 and data.metadata["agent"] == "sac" and data.spec.params == {"goal_velocity": 0.3}
     assert sim.returncode == 0, sim_err[-2000:]
+
+
+@pytest.mark.skipif(not (INSTALL_LIB / "collector").exists(), reason="run scripts/setup.sh (colcon build) first")
+def test_cugro_collect_over_ros_equals_in_process(tmp_path):
+    args = ["collect", "--family", "swimmer_dir", "--tasks", "1", "--profile", "test", "--steps", "50",
+            "--warmup-steps", "20", "--horizon", "25", "--seed", "2"]
+    assert cugro_main([*args, "--transport", "ros", "--out", str(tmp_path / "ros")]) == 0
+    assert cugro_main([*args, "--out", str(tmp_path / "inprocess")]) == 0
+    over_ros = load_dataset(tmp_path / "ros" / "task000_swimmer_dir.mcap")
+    direct = load_dataset(tmp_path / "inprocess" / "task000_swimmer_dir.mcap")
+    assert over_ros.metadata["source"] == "collector node" and direct.metadata["source"] == "cugro collect"
+    np.testing.assert_array_equal(over_ros.actions, direct.actions)
+    np.testing.assert_array_equal(over_ros.next_obs, direct.next_obs)
+    assert over_ros.behavior_return == direct.behavior_return

@@ -8,6 +8,7 @@ subprocesses in a ROS domain of their own and lets them collect the sequence ove
 from __future__ import annotations
 
 import argparse
+import shlex
 import signal
 import subprocess
 import sys
@@ -109,9 +110,15 @@ def collect_over_ros(args: argparse.Namespace, config, num_tasks: int) -> int:
                         "agent": config.agent, "seed": args.seed, "output_dir": str(out), "max_tasks": num_tasks,
                         "exit_when_done": True}
 
+    local_setup = bin_dir.parents[2] / "local_setup.bash"  # install/local_setup.bash of a colcon install
+
     def command(name: str, params: dict) -> list[str]:
         values = [f"{k}:={str(v).lower() if isinstance(v, bool) else v}" for k, v in params.items()]
-        return [str(bin_dir / name), "--ros-args", *[x for v in values for x in ("-p", v)]]
+        argv = [str(bin_dir / name), "--ros-args", *[x for v in values for x in ("-p", v)]]
+        if not local_setup.is_file():
+            return argv
+        # What `ros2 run` relies on: the install's environment (its PYTHONPATH hooks), then exec.
+        return ["bash", "-c", f". {shlex.quote(str(local_setup))} && exec {shlex.join(argv)}"]
 
     print(f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
           f": {bin_dir}/simulator + collector", file=sys.stderr, flush=True)

@@ -227,6 +227,7 @@ def finish_dataset(spec: TaskSpec, loop: AgentLoop, config: CollectConfig, seed:
         "random_returns": random,
         "train_last_episode_return": loop.stats.last_episode_return,
         "wall_time_s": wall_time_s,
+        **loop.stats.rates(config.warmup_steps),
         **(extra or {}),
     }
     return Dataset(spec=spec, obs=arrays["obs"], actions=arrays["actions"], rewards=arrays["rewards"],

@@ -35,6 +35,7 @@ import rclpy
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -313,7 +314,7 @@ class CollectorNode(Node):
         wall = time.perf_counter() - run.started
         output_dir = self._params.output_dir
         extra = {"transport": "ros2 topics", "node": self.get_fully_qualified_name(),
-                 "foreign_transitions": run.foreign, "seq_gaps": run.seq_gaps, "steps_per_s": run.loop.steps / wall}
+                 "foreign_transitions": run.foreign, "seq_gaps": run.seq_gaps}
         self.get_logger().info(f"task {run.spec.describe()}: {run.loop.steps} steps in {wall:.1f} s "
                                f"({run.loop.steps / wall:.0f} steps/s, {run.loop.stats.updates} updates); evaluating")
 
@@ -325,7 +326,8 @@ class CollectorNode(Node):
                 report = {"task": run.spec.to_dict(), "transitions": len(dataset), "path": path,
                           "behavior_return": dataset.behavior_return, "random_return": dataset.random_return,
                           **{k: dataset.metadata[k] for k in ("agent", "updates", "seed", "agent_seed", "wall_time_s",
-                                                              "foreign_transitions", "steps_per_s")}}
+                                                              "foreign_transitions", "steps_per_s",
+                                                              "warmup_steps_per_s", "learning_steps_per_s")}}
                 self._result = (run, report, "")
             except Exception as exc:  # reported on the executor thread; the node keeps running
                 self._result = (run, None, f"{type(exc).__name__}: {exc}")
@@ -420,7 +422,8 @@ def main(args: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ConfigError, TaskSpecError) as exc:
+    except (ConfigError, TaskSpecError, ParameterException) as exc:
+        # A bad value given at start (-p / --params-file): say which, no traceback.
         print(f"collector: invalid configuration: {exc}", file=sys.stderr)
         return 1
     finally:

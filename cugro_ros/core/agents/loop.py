@@ -39,12 +39,24 @@ class LoopStats:
     last_episode_return: float = float("nan")
     episode_returns: list[float] = field(default_factory=list)
     last_update: dict[str, float] = field(default_factory=dict)
-    started: float = field(default_factory=time.perf_counter)
+    started: float | None = None       # perf_counter() at the first act()
+    warmup_end: float | None = None    # ... when the last warm-up transition was stored
+    last_step: float | None = None     # ... when the last transition was stored
 
-    def rate(self) -> float:
-        """Steps per second since the loop was created."""
-        elapsed = time.perf_counter() - self.started
-        return self.steps / elapsed if elapsed > 0 else 0.0
+    def rates(self, warmup_steps: int) -> dict[str, float]:
+        """Steps/s of the warm-up phase, of the learning phase (updates included) and overall."""
+        nan = float("nan")
+        if self.started is None or self.last_step is None:
+            return {"steps_per_s": nan, "warmup_steps_per_s": nan, "learning_steps_per_s": nan}
+        warm = min(self.steps, warmup_steps)
+        warm_end = self.warmup_end if self.warmup_end is not None else self.last_step
+
+        def rate(n: int, seconds: float) -> float:
+            return n / seconds if n > 0 and seconds > 0 else nan
+
+        return {"steps_per_s": rate(self.steps, self.last_step - self.started),
+                "warmup_steps_per_s": rate(warm, warm_end - self.started),
+                "learning_steps_per_s": rate(self.steps - warm, self.last_step - warm_end)}
 
 
 class AgentLoop:
@@ -78,6 +90,8 @@ class AgentLoop:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The action for `obs`: uniform in the bounds during warm-up, then the agent's exploration policy."""
+        if self.stats.started is None:
+            self.stats.started = time.perf_counter()
         if self.warming_up:
             return self.action_rng.uniform(self.action_low, self.action_high)
         return self.agent.act(np.asarray(obs, dtype=np.float64))
@@ -90,6 +104,9 @@ class AgentLoop:
         self.buffer.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, t.episode, t.step)
         s = self.stats
         s.steps += 1
+        s.last_step = time.perf_counter()
+        if s.steps == self.warmup_steps:
+            s.warmup_end = s.last_step
         s.episode_return += float(t.reward)
         if t.terminated or t.truncated:
             s.episodes += 1
