@@ -44,8 +44,13 @@ mkdir -p "$CUGRO_ROOT/log"
 (cd "$CUGRO_ROOT" && colcon --log-base log build --symlink-install --base-paths "$CUGRO_ROOT" \
    --event-handlers console_cohesion- summary- >/dev/null 2>"$CUGRO_ROOT/log/colcon-stderr.txt" \
    || { cat "$CUGRO_ROOT/log/colcon-stderr.txt"; exit 1; })
+# What `source install/setup.bash` gives a ROS user: the package on PYTHONPATH, its prefix on
+# AMENT_PREFIX_PATH. The executables of install/cugro_ros/lib/cugro_ros/ go on PATH for convenience.
+set +u
+# shellcheck disable=SC1091
+. "$CUGRO_ROOT/install/local_setup.bash"
+set -u
 export PATH="$CUGRO_ROOT/install/cugro_ros/lib/cugro_ros:$PATH"
-export PYTHONPATH="$CUGRO_ROOT${PYTHONPATH:+:$PYTHONPATH}"
 # Nothing this project starts may multicast off the host (see cugro_ros/ros_env.py).
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 echo "[setup] ready: $(python -c 'import torch, mujoco, rclpy; print("torch", torch.__version__, "mujoco", mujoco.__version__, "rclpy ok")')"
