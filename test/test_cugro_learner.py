@@ -151,3 +151,13 @@ def test_global_frame_grows_and_task_frame_keeps_per_task_boxes(datasets):
         assert np.all(g.low <= r.state_norm.low) and np.all(g.high >= r.state_norm.high)
     t = _run("finetune", datasets, 2, {"normalization.policy_frame": "task"})
     assert t.frame.state_norm(1) is t.records[1].state_norm
+
+
+def test_value_iterations_retarget_and_refit(datasets):
+    learner = _run("cugro", datasets, 1, {"critic.value_iterations": 2, "critic.steps": 20})
+    fit = learner.history[0]["phases"]["critic"]["critic_fit"]
+    assert fit["steps"] == 40                                    # fitted twice
+    planned = learner._planned_targets(datasets[0], 0, 2)
+    mc = learner.mc_targets(datasets[0], 0)
+    assert planned.shape == mc.shape and np.all(planned >= mc - 1e-9)   # max(R, V) never lowers a target
+    assert np.any(planned > mc + 1e-6)
