@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
+from cugro_ros.core.data import msg_defs
 from cugro_ros.core.data.dataset import DatasetError
 from cugro_ros.core.data.mcap_io import dataset_info, read_dataset, recover_file
 from cugro_ros.core.simulation import TaskSimulator
@@ -153,7 +154,8 @@ def test_one_file_per_task_equal_to_what_was_published(harness, tmp_path: Path):
     tr = next(c for c in info["channels"] if c["topic"] == "/transition")
     # The publisher's offer as the graph reports it (Fast DDS does not report history/depth).
     assert tr["qos"][0]["reliability"] == "reliable" and tr["qos"][0]["durability"] == "volatile"
-    assert tr["type_hash"].startswith("RIHS01_")
+    # The hash the graph reports for the publisher equals the one a written file carries.
+    assert tr["type_hash"] == msg_defs.TYPE_HASH[msg_defs.FLOAT64_MULTI_ARRAY]
     assert info["chunks"] >= 130 // 40
 
 
@@ -296,3 +298,91 @@ def test_kill_9_then_recover(feeder: Feeder, tmp_path: Path):
     assert ds.metadata["per_file"][0]["recovered"]
     again = recover_file(tmp_path / "rec.recovered.mcap", tmp_path / "again.mcap")
     assert again.was_finished and again.transitions == kept
+
+
+# ---- end to end: simulator node -> recorder node -> reader ---------------------------------
+
+
+class Driver(Node):
+    """Acts in the simulator (seeded random actions) and keeps every transition it publishes."""
+
+    def __init__(self, context, seed: int):
+        super().__init__("driver", context=context)
+        self.rng = np.random.default_rng(seed)
+        self.transitions: list[np.ndarray] = []
+        self.tasks: list[TaskSpec] = []
+        self.budget = 0
+        self.action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
+        self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_obs, common.OBSERVATION_QOS)
+        self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC,
+                                 lambda m: self.transitions.append(common.parse_transition(m)[1]), common.STREAM_QOS)
+        self.create_subscription(String, common.TASK_TOPIC, lambda m: self.tasks.append(TaskSpec.from_json(m.data)),
+                                 ANNOUNCE_QOS)
+
+    def _on_obs(self, msg: Float64MultiArray) -> None:
+        if self.budget > 0:
+            self.budget -= 1
+            self.action_pub.publish(common.array_msg(self.rng.uniform(-1.0, 1.0, 3)))
+
+
+def test_simulator_to_recorder_end_to_end(rclpy_context, tmp_path: Path):
+    """A short task sequence from the real simulator node, recorded and read back equal, transition
+    for transition, to what the simulator published."""
+    from std_srvs.srv import Trigger
+
+    from cugro_ros.nodes.simulator import SimulatorNode
+
+    sim = SimulatorNode(context=rclpy_context, parameter_overrides=[
+        Parameter("family", value="hopper_vel"), Parameter("num_tasks", value=2), Parameter("horizon", value=25),
+        Parameter("seed", value=11), Parameter("switch_settle_s", value=0.2), Parameter("publish_clock", value=False)])
+    recorder = RecorderNode(context=rclpy_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("file_pattern", value="task{index}.mcap"),
+        Parameter("chunk_transitions", value=32)])
+    driver = Driver(rclpy_context, seed=4)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    for node in (sim, recorder, driver):
+        executor.add_node(node)
+
+    def spin_until(condition, what: str, timeout: float = 15.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, f"timed out waiting for {what}; recorder {recorder.stats()}"
+            executor.spin_once(timeout_sec=0.01)
+
+    steps = (90, 60)
+    try:
+        for k, n in enumerate(steps):
+            if k:
+                client = driver.create_client(Trigger, "simulator/next_task")
+                assert client.wait_for_service(timeout_sec=5.0)
+                future = client.call_async(Trigger.Request())
+                spin_until(future.done, "next_task")
+                assert future.result().success, future.result().message
+            done = sum(steps[:k])
+            spin_until(lambda k=k: len(driver.tasks) > k, f"task {k} announced")
+            driver.budget = n
+            spin_until(lambda done=done, n=n: len(driver.transitions) == done + n, f"{n} steps of task {k}")
+            spin_until(lambda done=done, n=n: recorder.stats()["written"] == done + n, f"task {k} written")
+        recorder.finish()
+    finally:
+        for node in (driver, recorder, sim):
+            node.destroy_node()
+
+    published = np.array(driver.transitions)
+    at = 0
+    for k, n in enumerate(steps):
+        ds = read_dataset(tmp_path / f"task{k}.mcap")
+        assert ds.spec == driver.tasks[k] and ds.spec.index == k
+        layout = TaskSimulator(ds.spec).layout
+        f = layout.unpack(published[at:at + n])
+        assert len(ds) == n
+        np.testing.assert_array_equal(ds.obs, f["obs"])
+        np.testing.assert_array_equal(ds.actions, f["action"])
+        np.testing.assert_array_equal(ds.rewards, f["reward"])
+        np.testing.assert_array_equal(ds.next_obs, f["next_obs"])
+        np.testing.assert_array_equal(ds.terminated, f["terminated"].astype(bool))
+        np.testing.assert_array_equal(ds.truncated, f["truncated"].astype(bool))
+        np.testing.assert_array_equal(ds.episode, f["episode"].astype(np.int64))
+        np.testing.assert_array_equal(ds.step, f["step"].astype(np.int64))
+        np.testing.assert_array_equal(f["seq"], np.arange(n))  # the simulator restarts seq per task
+        at += n

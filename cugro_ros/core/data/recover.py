@@ -57,7 +57,7 @@ def _scan(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], list[Metad
     channels: dict[int, Channel] = {}
     metadata: list[Metadata] = []
     messages: list[Message] = []
-    state = {"chunks": 0, "good_offset": 0, "finished": False, "stopped": "", "compression": ""}
+    state = {"chunks": 0, "good_offset": 0, "finished": False, "stopped": "", "compression": None}
     with open(path, "rb") as f:
         if f.read(len(MAGIC)) != MAGIC:
             raise DatasetError(f"{path} is not an MCAP file: nothing to recover")
@@ -88,7 +88,8 @@ def _scan(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], list[Metad
                 break
             if isinstance(record, Chunk):
                 state["chunks"] += 1
-                state["compression"] = state["compression"] or record.compression
+                if state["compression"] is None:
+                    state["compression"] = record.compression or "none"
             for r in inner:
                 if isinstance(r, Schema):
                     schemas[r.id] = r
