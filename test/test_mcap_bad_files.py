@@ -10,7 +10,7 @@ import pytest
 
 from cugro_ros.core.data import cdr, msg_defs
 from cugro_ros.core.data.dataset import Dataset, DatasetError
-from cugro_ros.core.data.dataset_format import DatasetWriter, write_dataset
+from cugro_ros.core.data.dataset_format import DatasetWriter
 from cugro_ros.core.data.mcap_io import dataset_info, read_dataset
 from cugro_ros.core.data.mcap_writer import McapWriter
 from cugro_ros.core.tasks import reference_tasks

@@ -129,4 +129,5 @@ def test_file_has_everything_rosbag2_needs(tmp_path: Path):
     assert all(ci.compression == "zstd" and ci.message_index_offsets for ci in summary.chunk_indexes)
     assert json.loads(metadata["cugro_task"]["task_spec"]) == spec.to_dict()
     assert metadata["cugro_dataset"]["transitions"] == str(n)
-    assert json.loads(metadata["cugro_dataset"]["transition_layout"]) == [list(d) for d in TransitionLayout(8, 2).dims()]
+    layout = [list(d) for d in TransitionLayout(8, 2).dims()]
+    assert json.loads(metadata["cugro_dataset"]["transition_layout"]) == layout
