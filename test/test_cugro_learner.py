@@ -161,3 +161,13 @@ def test_value_iterations_retarget_and_refit(datasets):
     mc = learner.mc_targets(datasets[0], 0)
     assert planned.shape == mc.shape and np.all(planned >= mc - 1e-9)   # max(R, V) never lowers a target
     assert np.any(planned > mc + 1e-6)
+
+
+def test_device_setting_is_checked():
+    from cugro_ros.core.cugro.config import ConfigError
+
+    with pytest.raises(ConfigError, match="'device' must be 'cpu' or 'cuda"):
+        load_config("test", {"device": "tpu"})
+    if not torch.cuda.is_available():
+        with pytest.raises(LearnerError, match="device 'cuda' but CUDA is not available"):
+            CuGROLearner(load_config("test", {"device": "cuda"}), "cugro")

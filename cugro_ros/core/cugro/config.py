@@ -125,6 +125,7 @@ class CuGROConfig:
     seed: int = 0
     max_tasks: int = 8           # task slots of the state model's one-hot condition and critic heads
     torch_threads: int = 1       # 0 leaves torch's default
+    device: str = "cpu"          # "cpu", "cuda", "cuda:1": where the models train and act
     log_every: int = 50          # progress-bar refresh (steps)
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     behavior: GenerativeConfig = field(default_factory=GenerativeConfig)
@@ -241,6 +242,8 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
     """Range checks; raises ConfigError naming the dotted key."""
     _check(c.max_tasks >= 1, source, "max_tasks", "must be >= 1")
     _check(c.torch_threads >= 0, source, "torch_threads", "must be >= 0")
+    _check(c.device == "cpu" or c.device.startswith("cuda"), source, "device",
+           f"must be 'cpu' or 'cuda[:N]', got {c.device!r}")
     _check(c.log_every >= 1, source, "log_every", "must be >= 1")
     _check(0 <= c.diffusion.beta_min < c.diffusion.beta_max, source, "diffusion.beta_min",
            "must satisfy 0 <= beta_min < beta_max")

@@ -191,8 +191,8 @@ def _action_bounds(spec: TaskSpec) -> tuple[list[float], list[float]]:
         env.close()
 
 
-def _tensor(x: np.ndarray) -> torch.Tensor:
-    return torch.as_tensor(np.asarray(x, dtype=np.float32))
+def _numpy(x: torch.Tensor) -> np.ndarray:
+    return x.detach().double().cpu().numpy()
 
 
 # --------------------------------------------------------------------------------------------
@@ -215,6 +215,9 @@ class CuGROLearner:
         self.critic: MultiHeadCritic | None = None
         self.state_model_tasks = 0        # tasks the state model has been trained on
         self.history: list[dict[str, Any]] = []   # per learned task: position, spec, per-phase stats
+        self.device = torch.device(config.device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise LearnerError(f"config device '{config.device}' but CUDA is not available here")
         if config.torch_threads > 0:
             torch.set_num_threads(config.torch_threads)
 
@@ -222,6 +225,9 @@ class CuGROLearner:
     def num_tasks(self) -> int:
         """Tasks registered (the last one may still be in progress)."""
         return len(self.records)
+
+    def _tensor(self, x: np.ndarray, dtype=np.float32) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(x, dtype=dtype)).to(self.device)
 
     # -- models ---------------------------------------------------------------------------------
     def _schedule(self) -> VPSchedule:
@@ -234,6 +240,9 @@ class CuGROLearner:
         self.state_model = (StateModel(state_dim, c.max_tasks, c.state.net.to_net_config(), self._schedule())
                             if with_state_model else None)
         self.critic = MultiHeadCritic(state_dim, action_dim, c.critic.hidden_dim, c.critic.num_layers, c.max_tasks)
+        for model in (self.behavior, self.state_model, self.critic):
+            if model is not None:
+                model.to(self.device)
 
     def _init_models(self, state_dim: int, action_dim: int, position: int) -> None:
         torch.manual_seed(phase_seed(self.config.seed, position, "init"))
@@ -397,7 +406,7 @@ class CuGROLearner:
 
     # -- replay -----------------------------------------------------------------------------------
     def _generator(self, position: int, phase: str) -> torch.Generator:
-        return torch.Generator().manual_seed(phase_seed(self.config.seed, position, phase) ^ 0x5EED)
+        return torch.Generator(device=self.device).manual_seed(phase_seed(self.config.seed, position, phase) ^ 0x5EED)
 
     def _make_replay(self, real_count: int, position: int, old: list[Dataset] | None,
                      stats: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -451,8 +460,9 @@ class CuGROLearner:
                 with torch.no_grad():
                     s_norm = self.state_model.sample(task, count, steps=c.steps, solver=c.solver, generator=gen)
             else:  # noise: N(0, noise_std^2) in the normalised box, clipped to [-1, 1]
-                s_norm = (torch.randn(count, self.state_dim, generator=gen) * c.noise_std).clamp_(-1.0, 1.0)
-            out.append(self.records[task].state_norm.denormalize(s_norm.double().numpy()))
+                s_norm = torch.randn(count, self.state_dim, generator=gen, device=self.device)
+                s_norm = (s_norm * c.noise_std).clamp_(-1.0, 1.0)
+            out.append(self.records[task].state_norm.denormalize(_numpy(s_norm)))
             bar.update(count)
         return np.concatenate(out)
 
@@ -463,9 +473,9 @@ class CuGROLearner:
         out = []
         with torch.no_grad():
             for start in range(0, len(s_norm), c.batch_size):
-                a = self.behavior.sample(_tensor(s_norm[start:start + c.batch_size]), steps=c.steps,
+                a = self.behavior.sample(self._tensor(s_norm[start:start + c.batch_size]), steps=c.steps,
                                          solver=c.solver, generator=gen)
-                out.append(frame.action_norm(task).denormalize(a.double().numpy()))
+                out.append(frame.action_norm(task).denormalize(_numpy(a)))
         return np.concatenate(out)
 
     def _q_labels(self, replay: dict[str, np.ndarray], critic: MultiHeadCritic, frame: PolicyFrame) -> np.ndarray:
@@ -475,8 +485,8 @@ class CuGROLearner:
         with torch.no_grad():
             for start in range(0, len(s), 65536):
                 sl = slice(start, start + 65536)
-                q = critic(_tensor(s[sl]), _tensor(a[sl]), torch.as_tensor(replay["heads"][sl]))
-                out.append(q.double().numpy())
+                q = critic(self._tensor(s[sl]), self._tensor(a[sl]), self._tensor(replay["heads"][sl], np.int64))
+                out.append(_numpy(q))
         return np.concatenate(out)
 
     def _relabel(self, progress: TaskProgress, stats: dict[str, Any]) -> None:
@@ -507,14 +517,14 @@ class CuGROLearner:
                 rows = replay["heads"] == k
                 parts.append(self.records[int(k)].state_norm.normalize(replay["states"][rows]))
                 tasks.append(replay["heads"][rows])
-        x = _tensor(np.concatenate(parts))
-        ids = torch.as_tensor(np.concatenate(tasks))
+        x = self._tensor(np.concatenate(parts))
+        ids = self._tensor(np.concatenate(tasks), np.int64)
         model = self.state_model
         sampler = IndexSampler(len(x), c.batch_size, phase_seed(self.config.seed, position, "state/sampler"))
         gen = self._generator(position, "state")
 
         def step():
-            idx = sampler.next()
+            idx = sampler.next().to(self.device)
             return model.loss(x[idx], ids[idx], generator=gen), len(idx)
 
         model.train()
@@ -540,13 +550,13 @@ class CuGROLearner:
         c, position = self.config.behavior, progress.position
         s_raw, a_raw, tasks = self._policy_rows(dataset, progress)
         s_norm, a_norm = self.frame.normalize(s_raw, a_raw, tasks)
-        s, a = _tensor(s_norm), _tensor(a_norm)
+        s, a = self._tensor(s_norm), self._tensor(a_norm)
         model = self.behavior
         sampler = IndexSampler(len(s), c.batch_size, phase_seed(self.config.seed, position, "behavior/sampler"))
         gen = self._generator(position, "behavior")
 
         def step():
-            idx = sampler.next()
+            idx = sampler.next().to(self.device)
             return model.loss(s[idx], a[idx], generator=gen), len(idx)
 
         model.train()
@@ -560,8 +570,9 @@ class CuGROLearner:
         critic = self.critic
         torch.manual_seed(phase_seed(seed, position, "critic/heads"))
         critic.ensure_heads(self.num_tasks)
+        critic.to(self.device)
         s_norm, a_norm = self.frame.normalize(dataset.obs, dataset.actions, np.full(len(dataset), position))
-        real = (_tensor(s_norm), _tensor(a_norm), _tensor(self.mc_targets(dataset, position)))
+        real = (self._tensor(s_norm), self._tensor(a_norm), self._tensor(self.mc_targets(dataset, position)))
 
         # Distillation pairs per old head k: (s_hat, a_hat, Q_old^k(s_hat, a_hat)), normalised in the NEW frame.
         replay = progress.replay
@@ -570,12 +581,13 @@ class CuGROLearner:
             ps, pa = self.frame.normalize(replay["states"], replay["actions"], replay["heads"])
             for k in np.unique(replay["heads"]):
                 rows = replay["heads"] == k
-                pseudo.append((int(k), _tensor(ps[rows]), _tensor(pa[rows]), _tensor(replay["labels"][rows])))
+                pseudo.append((int(k), self._tensor(ps[rows]), self._tensor(pa[rows]),
+                               self._tensor(replay["labels"][rows])))
         steps = steps_for(c.steps, c.epochs, len(dataset), c.batch_size)
         fits: list[FitStats] = []
         for iteration in range(1, c.value_iterations + 1):
             if iteration > 1:   # SfBC in-sample planning: re-target head K with V from the current models
-                real = (real[0], real[1], _tensor(self._planned_targets(dataset, position, iteration)))
+                real = (real[0], real[1], self._tensor(self._planned_targets(dataset, position, iteration)))
             step = self._critic_step(position, real, pseudo, phase_seed(seed, position, f"critic/{iteration}"))
             critic.train()
             desc = f"[{self.method.name} task {position}] critic"
@@ -599,13 +611,13 @@ class CuGROLearner:
                            for k, p in enumerate(pseudo)]
 
         def step() -> tuple[torch.Tensor, int]:
-            idx = real_sampler.next()
+            idx = real_sampler.next().to(real_s.device)
             # (Q^K(s, a) - G_tilde)^2 on D_K
             loss = torch.mean((critic(real_s[idx], real_a[idx], head) - real_y[idx]) ** 2)
             rows = len(idx)
             if not pseudo:
                 return loss, rows
-            picks = [sampler.next() for sampler in pseudo_samplers]
+            picks = [sampler.next().to(real_s.device) for sampler in pseudo_samplers]
             q_all = critic.all_heads(torch.cat([ps[i] for (_, ps, _, _), i in zip(pseudo, picks, strict=True)]),
                                      torch.cat([pa[i] for (_, _, pa, _), i in zip(pseudo, picks, strict=True)]))
             at = 0
@@ -634,12 +646,12 @@ class CuGROLearner:
         out = []
         with torch.no_grad():
             for start in range(0, len(s_norm), 1024):
-                s = _tensor(s_norm[start:start + 1024])
+                s = self._tensor(s_norm[start:start + 1024])
                 cand = self.behavior.sample(s, steps=a_cfg.steps, solver=a_cfg.solver, generator=gen,
                                             num_per_state=a_cfg.num_candidates)
                 q = self.critic(s.repeat_interleave(a_cfg.num_candidates, 0), cand, task).view(len(s), -1)
                 w = torch.softmax(a_cfg.alpha * q, dim=1)
-                out.append((w * q).sum(dim=1).double().numpy())
+                out.append(_numpy((w * q).sum(dim=1)))
         return np.concatenate(out)
 
     # -- acting (for evaluation and the policy node) ----------------------------------------------
@@ -651,14 +663,14 @@ class CuGROLearner:
         if not 0 <= task < self.num_tasks or self.critic is None or task >= self.critic.num_heads:
             raise LearnerError(f"task index {task} has not been learned (known: 0..{self.num_tasks - 1})")
         a_cfg = self.config.acting
-        s = _tensor(self.frame.state_norm(task).normalize(np.asarray(obs, dtype=np.float64)))
+        s = self._tensor(self.frame.state_norm(task).normalize(np.asarray(obs, dtype=np.float64)))
 
         def q_fn(states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
             return self.critic(states, actions, task)
 
         a = select_actions(self.behavior, q_fn, s, a_cfg.num_candidates, a_cfg.alpha, a_cfg.num_selected,
                            deterministic, a_cfg.steps, a_cfg.solver, generator)
-        raw = self.frame.action_norm(task).denormalize(a.double().numpy())
+        raw = self.frame.action_norm(task).denormalize(_numpy(a))
         rec = self.records[task]
         return np.clip(raw, rec.action_low, rec.action_high)
 
@@ -717,6 +729,7 @@ class CuGROLearner:
             with_state = load_state_model and "state" in manifest["files"]
             learner._build_models(int(dims["state_dim"]), int(dims["action_dim"]), with_state)
             learner.critic.ensure_heads(heads)
+            learner.critic.to(learner.device)
             load_into(learner.behavior, read_weights(path, manifest, "behavior"), f"{path}/behavior.pt")
             load_into(learner.critic, read_weights(path, manifest, "critic"), f"{path}/critic.pt")
             if learner.state_model is not None:

@@ -32,12 +32,25 @@ class CuGROPolicy:
         if learner.behavior is None or learner.critic is None:
             raise ValueError("CuGROPolicy needs a learner that has learned at least one task")
         self.learner = learner
-        self.generator = torch.Generator().manual_seed(int(seed))
+        self.generator = torch.Generator(device=learner.device).manual_seed(int(seed))
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike, seed: int = 0, **acting: Any) -> CuGROPolicy:
-        """Load a complete checkpoint; `acting` overrides acting settings (steps, solver, num_candidates...)."""
-        learner, progress = CuGROLearner.from_checkpoint(path, load_state_model=False)
+    def from_checkpoint(cls, path: str | os.PathLike, seed: int = 0, device: str | None = None,
+                        **acting: Any) -> CuGROPolicy:
+        """Load a complete checkpoint; `acting` overrides acting settings (steps, solver, num_candidates...).
+
+        `device` (default: the checkpoint's, or "cpu" where CUDA is not available) is where it acts.
+        """
+        from cugro_ros.core.cugro.checkpoint import read_manifest
+        from cugro_ros.core.cugro.config import CuGROConfig
+
+        stored = read_manifest(path)["config"]
+        if device is None:
+            device = stored.get("device", "cpu")
+            if device.startswith("cuda") and not torch.cuda.is_available():
+                device = "cpu"
+        config = CuGROConfig.from_dict({**stored, "device": device}, f"{path}/manifest.json config")
+        learner, progress = CuGROLearner.from_checkpoint(path, config=config, load_state_model=False)
         if progress is not None:
             raise ValueError(f"checkpoint {path} is a phase checkpoint of an unfinished task; "
                              "act from a complete task_NN/ checkpoint")
