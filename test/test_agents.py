@@ -177,3 +177,15 @@ def test_loop_warms_up_with_uniform_actions_then_updates():
     assert np.all(warmup_actions >= LOW) and np.all(warmup_actions <= HIGH)
     assert warmup_actions[:, 1].max() > 1.0  # uniform over [0, 2], not the agent's tanh around 1
     assert not math.isnan(loop.stats.last_update["qf_loss"])
+
+
+def test_soft_update_is_polyak_averaging():
+    from cugro_ros.core.agents.networks import mlp, soft_update
+
+    source, target = mlp(3, 2, (4,)), mlp(3, 2, (4,))
+    before = [p.detach().clone() for p in target.parameters()]
+    soft_update(target, source, 0.01)
+    for old, new, s in zip(before, target.parameters(), source.parameters(), strict=True):
+        torch.testing.assert_close(new, 0.01 * s + 0.99 * old)
+    with pytest.raises(ValueError, match="parameters"):
+        soft_update(mlp(3, 2, (4, 4)), source, 0.5)

@@ -22,9 +22,16 @@ def mlp(in_dim: int, out_dim: int, hidden: Sequence[int], activation: type[nn.Mo
 
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """theta_target <- tau * theta + (1 - tau) * theta_target   (Polyak averaging)."""
-    for t, s in zip(target.parameters(), source.parameters(), strict=True):
-        t.mul_(1.0 - tau).add_(s, alpha=tau)
+    """theta_target <- tau * theta + (1 - tau) * theta_target   (Polyak averaging), one fused call."""
+    targets, sources = list(target.parameters()), list(source.parameters())
+    if len(targets) != len(sources):
+        raise ValueError(f"soft_update: {len(targets)} target parameters, {len(sources)} source parameters")
+    torch._foreach_lerp_(targets, sources, tau)  # t + tau (s - t)
+
+
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with the multi-tensor (foreach) kernels: the same update, less per-tensor overhead on CPU."""
+    return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
 @contextmanager

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from cugro_ros.core.agents.networks import action_scaling, mlp, seeded_init, soft_update
+from cugro_ros.core.agents.networks import action_scaling, adam, mlp, seeded_init, soft_update
 from cugro_ros.core.agents.replay import Batch
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -100,11 +100,11 @@ class SAC:
         self.qf1_target.load_state_dict(self.qf1.state_dict())
         self.qf2_target.load_state_dict(self.qf2.state_dict())
         self.generator = torch.Generator().manual_seed(seed)
-        self.q_optimizer = torch.optim.Adam([*self.qf1.parameters(), *self.qf2.parameters()], lr=cfg.critic_lr)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.q_optimizer = adam([*self.qf1.parameters(), *self.qf2.parameters()], cfg.critic_lr)
+        self.actor_optimizer = adam(self.actor.parameters(), cfg.actor_lr)
         self.log_alpha = torch.tensor(math.log(cfg.alpha), requires_grad=cfg.autotune)
         self.target_entropy = -float(act_dim)  # heuristic target: -|A|
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr) if cfg.autotune else None
+        self.alpha_optimizer = adam([self.log_alpha], cfg.alpha_lr) if cfg.autotune else None
         self.updates = 0
 
     @property

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from cugro_ros.core.agents.networks import action_scaling, mlp, seeded_init, soft_update
+from cugro_ros.core.agents.networks import action_scaling, adam, mlp, seeded_init, soft_update
 from cugro_ros.core.agents.replay import Batch
 
 
@@ -82,8 +82,8 @@ class TD3:
         self.qf1_target.load_state_dict(self.qf1.state_dict())
         self.qf2_target.load_state_dict(self.qf2.state_dict())
         self.generator = torch.Generator().manual_seed(seed)
-        self.q_optimizer = torch.optim.Adam([*self.qf1.parameters(), *self.qf2.parameters()], lr=cfg.critic_lr)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.q_optimizer = adam([*self.qf1.parameters(), *self.qf2.parameters()], cfg.critic_lr)
+        self.actor_optimizer = adam(self.actor.parameters(), cfg.actor_lr)
         self.updates = 0
 
     @torch.no_grad()
