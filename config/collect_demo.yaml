@@ -1,5 +1,5 @@
-# The README's short demo (scripts/run.sh): about a minute per task, paper hyperparameters.
-steps: 6000
+# The README's short demo (scripts/run.sh): under a minute per task on an idle core, paper hyperparameters.
+steps: 5000
 warmup_steps: 1000
 updates_per_step: 1
 eval_episodes: 5

@@ -27,7 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wait-subscribers", type=int, default=1, metavar="N",
                         help="wait for N subscribers on the transition topic before starting (default 1; 0: none)")
     parser.add_argument("--wait-timeout", type=float, default=10.0, help="seconds to wait for them (then go on)")
-    parser.add_argument("--ack-batch", type=int, default=200, help="--fast: messages between waits for acks")
+    parser.add_argument("--settle", type=float, default=0.5, help="seconds to wait after the subscribers matched")
+    parser.add_argument("--ack-batch", type=int, default=500, help="--fast: messages between waits for acks")
     parser.add_argument("--ack-timeout", type=float, default=10.0, help="seconds to wait for acks each time")
     parser.add_argument("--depth", type=int, default=1000, help="KEEP_LAST depth when the recording has none")
     parser.add_argument("--linger", type=float, default=1.0, help="seconds to stay up after the last message so "
@@ -91,6 +92,9 @@ class _Replayer:
                       f"{self.args.wait_timeout:g} s; replaying anyway", file=sys.stderr)
                 return
             time.sleep(0.02)
+        # Our side sees the match before the subscriber's side does; what is sent in between is
+        # only repaired after the next heartbeat (seconds). A short settle avoids that stall.
+        time.sleep(self.args.settle)
 
     def wait_acked(self) -> None:
         from rclpy.duration import Duration

@@ -1,0 +1,140 @@
+"""`cugro replay`: the recorded CDR bytes go out unchanged and in order, on the recorded topics
+with the recorded QoS, at the recorded rate or --fast; re-recording a replay gives the same data."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
+from std_msgs.msg import Float64MultiArray, String
+
+from cugro_ros.core.data.dataset import Dataset
+from cugro_ros.core.data.mcap_io import read_dataset, write_dataset
+from cugro_ros.core.data.mcap_reader import McapFile
+from cugro_ros.core.simulation import TaskSimulator
+from cugro_ros.core.tasks import reference_tasks
+from cugro_ros.nodes import common
+from cugro_ros.nodes.recorder import RecorderNode
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def rollout_dataset(spec, n: int, seed: int) -> Dataset:
+    sim = TaskSimulator(spec, seed=seed)
+    rng = np.random.default_rng(seed)
+    ts = [sim.step(rng.uniform(sim.action_low, sim.action_high)) for _ in range(n)]
+    sim.close()
+    return Dataset(spec, np.array([t.obs for t in ts]), np.array([t.action for t in ts]),
+                   np.array([t.reward for t in ts]), np.array([t.next_obs for t in ts]),
+                   np.array([t.terminated for t in ts]), np.array([t.truncated for t in ts]),
+                   np.array([t.episode for t in ts]), np.array([t.step for t in ts]))
+
+
+class Sink(Node):
+    def __init__(self, context):
+        super().__init__("sink", context=context)
+        self.transitions: list[tuple[float, bytes]] = []
+        self.tasks: list[bytes] = []
+        self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC,
+                                 lambda b: self.transitions.append((time.monotonic(), b)), common.STREAM_QOS, raw=True)
+        self.create_subscription(String, common.TASK_TOPIC, self.tasks.append, common.LATCHED_QOS, raw=True)
+
+
+def recorded_payloads(path: Path) -> tuple[list[bytes], list[bytes]]:
+    with McapFile(path) as f:
+        ids = {c.topic: c.id for c in f.channels.values()}
+        tasks = [p for _, p in f.read_messages(ids["/task"])]
+        rows = [r.tobytes() for _, block in f.iter_channel_blocks(ids["/transition"]) for r in block]
+    return tasks, rows
+
+
+def replay(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "cugro_ros.cli", "replay", *args], cwd=ROOT,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def spin_while_running(executor, proc: subprocess.Popen, condition, timeout: float = 30.0) -> str:
+    deadline = time.monotonic() + timeout
+    while not condition() or proc.poll() is None:
+        assert time.monotonic() < deadline, "replay did not finish in time"
+        executor.spin_once(timeout_sec=0.01)
+    out = proc.stdout.read()
+    assert proc.returncode == 0, out
+    return out
+
+
+@pytest.fixture(scope="module")
+def dataset_file(tmp_path_factory) -> Path:
+    ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=40)[0], 300, seed=2)
+    return write_dataset(tmp_path_factory.mktemp("replay") / "hopper.mcap", ds, chunk_transitions=64)
+
+
+def test_replay_publishes_the_recorded_bytes_and_rerecords_equal(rclpy_context, dataset_file: Path, tmp_path: Path):
+    sink = Sink(rclpy_context)
+    recorder = RecorderNode(context=rclpy_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("file_pattern", value="again.mcap")])
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(sink)
+    executor.add_node(recorder)
+    try:
+        proc = replay(str(dataset_file), "--fast", "--wait-subscribers", "2", "--linger", "1.0")
+        publisher_qos = {}
+
+        def done() -> bool:
+            if len(sink.transitions) == 300 and not publisher_qos:
+                for info in sink.get_publishers_info_by_topic("/task"):
+                    if info.node_name == "replay":
+                        publisher_qos["task"] = info.qos_profile
+            return len(sink.transitions) == 300 and recorder.stats()["written"] == 300
+
+        out = spin_while_running(executor, proc, done)
+        assert "published 301 messages from 1 file(s)" in out
+        recorder.finish()
+    finally:
+        recorder.destroy_node()
+        sink.destroy_node()
+    tasks, rows = recorded_payloads(dataset_file)
+    assert [b for _, b in sink.transitions] == rows  # unchanged bytes, in recorded order
+    # DDS pads a serialized payload to a multiple of 4 bytes on the wire; the message bytes are unchanged.
+    assert [t[:len(r)] for t, r in zip(sink.tasks, tasks, strict=True)] == tasks
+    assert all(len(t) - len(r) < 4 and not t[len(r):].strip(b"\x00") for t, r in zip(sink.tasks, tasks, strict=True))
+    assert publisher_qos["task"].durability == DurabilityPolicy.TRANSIENT_LOCAL  # latched, as recorded
+    original, again = read_dataset(dataset_file), read_dataset(tmp_path / "again.mcap")
+    assert again.spec == original.spec
+    for name in ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "step"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(original, name))
+
+
+def test_replay_keeps_the_recorded_rate(rclpy_context, tmp_path: Path):
+    ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=40)[0], 40, seed=3)
+    path = write_dataset(tmp_path / "slow.mcap", ds, period_ns=25_000_000)  # 40 transitions over 1 s
+    sink = Sink(rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(sink)
+    try:
+        proc = replay(str(path), "--rate", "2", "--linger", "0", "--ack-timeout", "0.2")
+        spin_while_running(executor, proc, lambda: len(sink.transitions) == 40)
+    finally:
+        sink.destroy_node()
+    arrivals = np.array([t for t, _ in sink.transitions])
+    # 39 gaps of 25 ms at twice the recorded speed: 0.49 s (sleeping can only make it longer).
+    assert arrivals[-1] - arrivals[0] >= 0.45
+    assert np.median(np.diff(arrivals)) > 0.008  # paced message by message, not in one burst
+
+
+def test_replay_refuses_an_unfinished_file(tmp_path: Path):
+    path = tmp_path / "cut.mcap"
+    path.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 64)
+    proc = replay(str(path), "--wait-subscribers", "0")
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 1 and "cugro dataset recover" in out
