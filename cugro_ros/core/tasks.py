@@ -18,15 +18,30 @@ Rewards (per step, `a` the action, velocities from the env's own `info`):
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 DEFAULT_HORIZON = 200
+_log = logging.getLogger(__name__)
+
+
+def _mujoco_warning(message: str) -> None:
+    # gymnasium's v5 XML files use `settotalmass`, which MuJoCo 4 flags as deprecated at every
+    # compile; by default MuJoCo prints it and appends it to MUJOCO_LOG.TXT in the cwd.
+    if "settotalmass" in message:
+        _log.debug("mujoco: %s", message)
+    else:
+        _log.warning("mujoco: %s", message)
+
+
+mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 class TaskSpecError(ValueError):
