@@ -13,4 +13,5 @@ COMMAND_MODULES = [
     "train",
     "evaluate",
     "benchmark_continual",
+    "pipeline",
 ]

@@ -1,0 +1,519 @@
+"""The coordinator of `cugro pipeline`: the nodes as separate processes, the continual sequence over ROS.
+
+It starts the installed executables (install/cugro_ros/lib/cugro_ros/<exe>, as `ros2 run` does) with
+the profile's parameter file, the same one launch/continual.launch.py passes:
+
+    /simulator, /collector, /recorder, /learner      collection -> dataset files -> checkpoints
+    /eval/simulator, /eval/policy                    closed-loop evaluation (policy: checkpoint:=/checkpoint)
+
+and then only watches and drives topics and services:
+
+1. the collector gathers task k through /simulator, the recorder writes it, and at the switch to
+   task k+1 (the collector calls /simulator/next_task) the recorder finishes the file and
+   announces it on /dataset; the learner learns it (while task k+1 is being collected) and
+   announces /checkpoint; the policy node hot-reloads it;
+2. after the last task's report the recorder is stopped (SIGINT finishes its file) and the learner
+   is asked for that file on /learner/learn;
+3. for each checkpoint k, once /eval/policy/active shows it in service (reloads held meanwhile via
+   /eval/policy/hold), every task j <= k runs `eval_episodes` episodes through /eval/simulator
+   (task_index := j restarts it, so episode e is reset with seed + e as in `cugro evaluate`), and
+   the returns arrive on /eval/episode_return. Each row of the score matrix is printed as it comes.
+
+At the end (or on Ctrl-C, with what is there) it writes RUN/results.json and the PNG plots and
+stops the nodes in order (producers first, the recorder after them so its file is complete), each
+with SIGINT, so every finished dataset and checkpoint is kept.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool
+
+from cugro_ros.core.pipeline import PipelineProfile, ScoreBoard, finite_or_none
+from cugro_ros.nodes import common
+
+ROOT = Path(__file__).resolve().parents[2]
+HISTORY_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST)
+REQUEST_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                         history=HistoryPolicy.KEEP_LAST)
+DIAG_NAMES = {"/collector": "collector", "/recorder": "recorder", "/policy": "policy", "/eval/policy": "policy",
+              "/learner": "learner"}
+
+
+class PipelineError(RuntimeError):
+    """The pipeline cannot go on; the message says what failed and where its log is."""
+
+
+class Interrupted(Exception):
+    """Ctrl-C / SIGTERM."""
+
+
+# --------------------------------------------------------------------------------------------
+# Node processes
+
+_libc_prctl = None
+try:
+    _libc_prctl = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):  # pragma: no cover - non-Linux
+    pass
+
+
+def _child_setup() -> None:
+    """In the child before exec: die with the coordinator (Linux PR_SET_PDEATHSIG), own process group."""
+    if _libc_prctl is not None:
+        _libc_prctl(1, int(signal.SIGTERM), 0, 0, 0)
+
+
+def executable_dir() -> Path:
+    """install/cugro_ros/lib/cugro_ros, where `ros2 run cugro_ros <exe>` finds the executables."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+        try:
+            found = Path(get_package_prefix("cugro_ros")) / "lib" / "cugro_ros"
+            if (found / "learner").exists():
+                return found
+        except (PackageNotFoundError, ValueError, OSError):
+            pass
+    except ImportError:  # pragma: no cover
+        pass
+    return ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros"
+
+
+def child_env() -> dict[str, str]:
+    """The coordinator's environment (loopback DDS and its domain included) after sourcing the colcon
+    install's local_setup.bash, as a shell does before `ros2 run`; the ament prefixes always set."""
+    env = dict(os.environ)
+    setup = executable_dir().parents[2] / "local_setup.bash"
+    if setup.is_file():
+        out = subprocess.run(["bash", "-c", f". '{setup}' && env -0"], env=env, capture_output=True, check=False)
+        if out.returncode == 0:
+            sourced = dict(item.split("=", 1) for item in out.stdout.decode().split("\0") if "=" in item)
+            for key in ("PYTHONPATH", "AMENT_PREFIX_PATH", "COLCON_PREFIX_PATH", "PATH", "LD_LIBRARY_PATH"):
+                if key in sourced:
+                    env[key] = sourced[key]
+    venv = Path(sys.executable).parent.parent
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for prefix in (str(executable_dir().parents[1]), str(venv)):
+        if prefix not in prefixes:
+            prefixes.append(prefix)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("OMP_NUM_THREADS", "1")
+    return env
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    executable: str
+    args: list[str]
+    log: Path
+    proc: subprocess.Popen | None = None
+    stopping: bool = False
+
+    def start(self, env: dict[str, str]) -> None:
+        exe = executable_dir() / self.executable
+        if not exe.exists():
+            raise PipelineError(f"{exe} is missing: run `bash scripts/setup.sh` (colcon build) first")
+        self.log.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.log, "w") as out:
+            out.write(f"$ {exe} {' '.join(self.args)}\n")
+            out.flush()
+            self.proc = subprocess.Popen([str(exe), *self.args], stdout=out, stderr=subprocess.STDOUT, env=env,
+                                         start_new_session=True, preexec_fn=_child_setup)
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def interrupt(self) -> None:
+        if self.alive:
+            self.stopping = True
+            self.proc.send_signal(signal.SIGINT)
+
+    def wait(self, timeout_s: float) -> int | None:
+        if self.proc is None:
+            return None
+        try:
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            return "\n".join(self.log.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+def node_processes(profile: PipelineProfile, run: Path) -> dict[str, NodeProcess]:
+    params = str(profile.path)
+    ckpt, data, logs = run / "checkpoints", run / "datasets", run / "logs"
+
+    def p(*items: str) -> list[str]:
+        return [x for item in items for x in ("-p", item)]
+
+    specs = {
+        "learner": ("learner", ["--ros-args", "--params-file", params,
+                                *p(f"checkpoint_dir:={ckpt}", f"dataset_roots:=['{data}']")]),
+        "policy": ("policy", ["--ros-args", "-r", "__ns:=/eval", "-r", "checkpoint:=/checkpoint",
+                              "--params-file", params, *p(f"checkpoint_roots:=['{ckpt}']")]),
+        "eval_simulator": ("simulator", ["--ros-args", "-r", "__ns:=/eval", "--params-file", params]),
+        "recorder": ("recorder", ["--ros-args", "--params-file", params, *p(f"output_dir:={data}")]),
+        "simulator": ("simulator", ["--ros-args", "--params-file", params]),
+        "collector": ("collector", ["--ros-args", "--params-file", params]),
+    }
+    return {name: NodeProcess(name, exe, args, logs / f"{name}.log") for name, (exe, args) in specs.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# The coordinator node
+
+
+def _duration(seconds: float | None) -> str:
+    if seconds is None:
+        return "?"
+    seconds = int(round(seconds))
+    return f"{seconds // 60}:{seconds % 60:02d}" if seconds >= 60 else f"{seconds}s"
+
+
+class PipelineRun(Node):
+    def __init__(self, profile: PipelineProfile, run_dir: Path, num_tasks: int, method: str,
+                 print_fn: Callable[[str], None] = print, **node_kwargs: Any):
+        super().__init__("pipeline", **node_kwargs)
+        self.profile, self.run_dir, self.num_tasks = profile, run_dir, num_tasks
+        self.settings = profile.settings
+        self.print = print_fn
+        self.processes = node_processes(profile, run_dir)
+        self.eval_seed = int(profile.params("eval_simulator").get("seed", 0))
+        self.board = ScoreBoard(method, num_tasks)
+        self.started = time.monotonic()
+        self.timeline: list[dict[str, Any]] = []
+        self.datasets: list[dict[str, Any]] = []
+        self.checkpoints: list[dict[str, Any]] = []
+        self.policy_active: list[dict[str, Any]] = []
+        self.collector_reports: list[dict[str, Any]] = []
+        self.eval_returns: list[list[float]] = []
+        self.learner_progress: dict[str, Any] = {}
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.stop_requested = False
+        self.eval_state = ""
+        self._recorder_stop_at: float | None = None
+        self._final_requested = False
+        self._last_status = 0.0
+        self._last_change = time.monotonic()
+        self._progress_token: tuple = ()
+
+        self.create_subscription(String, "/dataset", self._on_dataset, HISTORY_QOS)
+        self.create_subscription(String, "/checkpoint", self._on_checkpoint, HISTORY_QOS)
+        self.create_subscription(String, "/eval/policy/active", self._on_active, HISTORY_QOS)
+        self.create_subscription(String, "/collector/done", self._on_collector_done, HISTORY_QOS)
+        self.create_subscription(String, "/learner/progress", self._on_learner_progress, 10)
+        self.create_subscription(Float64MultiArray, "/eval/episode_return",
+                                 lambda m: self.eval_returns.append(list(m.data)), common.STREAM_QOS)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
+        self.learn_pub = self.create_publisher(String, "/learner/learn", REQUEST_QOS)
+        self.pause_client = self.create_client(SetBool, "/eval/simulator/pause")
+        self.hold_client = self.create_client(SetBool, "/eval/policy/hold")
+        self.sim_params = self.create_client(SetParameters, "/eval/simulator/set_parameters")
+        self.policy_params = self.create_client(SetParameters, "/eval/policy/set_parameters")
+        self.executor_ = SingleThreadedExecutor(context=self.context)
+        self.executor_.add_node(self)
+
+    # ---------------------------------------------------------------------------------------
+    # Subscriptions
+
+    def event(self, what: str, **details: Any) -> None:
+        self.timeline.append({"t_s": round(time.monotonic() - self.started, 3), "event": what, **details})
+
+    def _on_dataset(self, msg: String) -> None:
+        info = json.loads(msg.data)
+        if all(d["path"] != info.get("path") for d in self.datasets):
+            self.datasets.append(info)
+            self.event("dataset", path=info.get("path"), task=info.get("task_spec", {}).get("index"),
+                       transitions=info.get("transitions"))
+            self.print(f"[{self.clock()}] dataset of task {info.get('task_spec', {}).get('index')}: "
+                       f"{info.get('transitions')} transitions -> {info.get('path')}")
+
+    def _on_checkpoint(self, msg: String) -> None:
+        info = json.loads(msg.data)
+        if all(c["path"] != info.get("path") for c in self.checkpoints):
+            self.checkpoints.append(info)
+            self.event("checkpoint", path=info.get("path"), position=info.get("position"))
+            self.print(f"[{self.clock()}] checkpoint of task {info.get('position')}: {info.get('path')}")
+
+    def _on_active(self, msg: String) -> None:
+        info = json.loads(msg.data)
+        self.policy_active.append(info)
+        self.event("policy_active", path=info.get("checkpoint"), source=info.get("source"))
+
+    def _on_collector_done(self, msg: String) -> None:
+        report = json.loads(msg.data)
+        self.collector_reports.append(report)
+        spec = report.get("task", {})
+        self.event("collected", task=spec.get("index"), transitions=report.get("transitions"))
+        self.print(f"[{self.clock()}] collected task {spec.get('index')}: {report.get('transitions')} transitions, "
+                   f"behavior return {finite_or_none(report.get('behavior_return'))}, random return "
+                   f"{finite_or_none(report.get('random_return'))}")
+
+    def _on_learner_progress(self, msg: String) -> None:
+        self.learner_progress = json.loads(msg.data)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            key = DIAG_NAMES.get(status.name)
+            if key:
+                self.diagnostics[key] = {kv.key: kv.value for kv in status.values} | {"_message": status.message}
+
+    # ---------------------------------------------------------------------------------------
+    # Waiting, watching, reporting
+
+    def clock(self) -> str:
+        return _duration(time.monotonic() - self.started)
+
+    def wait_for(self, condition: Callable[[], bool], what: str, timeout_s: float | None = None) -> None:
+        """Spin until `condition()`; watch the nodes meanwhile. Raises PipelineError / Interrupted."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while not condition():
+            if self.stop_requested:
+                raise Interrupted()
+            if deadline is not None and time.monotonic() > deadline:
+                raise PipelineError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+            self.executor_.spin_once(timeout_sec=0.02)
+            self.watch(what)
+
+    def call(self, client, request, what: str, timeout_s: float = 30.0):
+        self.wait_for(client.service_is_ready, f"the service {client.srv_name}", timeout_s)
+        future = client.call_async(request)
+        self.wait_for(future.done, what, timeout_s)
+        return future.result()
+
+    def set_param(self, client, name: str, value: Any) -> None:
+        kind, field = (ParameterType.PARAMETER_INTEGER, "integer_value") if isinstance(value, int) else \
+            (ParameterType.PARAMETER_STRING, "string_value")
+        request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=ParameterValue(
+            type=kind, **{field: value}))])
+        result = self.call(client, request, f"setting {name}")
+        if not result.results[0].successful:
+            raise PipelineError(f"{client.srv_name} refused {name}={value!r}: {result.results[0].reason}")
+
+    def watch(self, what: str) -> None:
+        """Child processes alive, the last task's recording finished, progress printed, stalls caught."""
+        for proc in self.processes.values():
+            if proc.name == "collector" and len(self.collector_reports) >= self.num_tasks \
+                    and proc.proc is not None and proc.proc.poll() == 0:
+                continue   # exit_when_done: it is finished
+            if proc.proc is not None and not proc.alive and not proc.stopping:
+                raise PipelineError(f"node '{proc.name}' exited with code {proc.proc.returncode} while waiting for "
+                                    f"{what}; its log {proc.log} ends with:\n{proc.tail()}")
+        self._finish_collection()
+        now = time.monotonic()
+        token = (self.diagnostics.get("collector", {}).get("steps"), len(self.collector_reports),
+                 self.diagnostics.get("recorder", {}).get("written"), self.learner_progress.get("step"),
+                 self.learner_progress.get("phase"), self.learner_progress.get("learned"), len(self.eval_returns),
+                 len(self.checkpoints), len(self.datasets), self.eval_state)
+        if token != self._progress_token:
+            self._progress_token, self._last_change = token, now
+        elif now - self._last_change > self.settings.stall_timeout_s:
+            raise PipelineError(f"nothing progressed for {self.settings.stall_timeout_s:.0f} s while waiting for "
+                                f"{what}; see the node logs in {self.run_dir / 'logs'}")
+        if now - self._last_status >= self.settings.status_period_s:
+            self._last_status = now
+            self.print(f"[{self.clock()}] {self.status_line()}")
+
+    def status_line(self) -> str:
+        parts = []
+        c = self.diagnostics.get("collector", {})
+        collected = len(self.collector_reports)
+        if collected < self.num_tasks and c:
+            steps, total = int(c.get("steps", 0) or 0), int(c.get("steps_per_task", 0) or 0)
+            rate = float(c.get("steps_per_s", 0) or 0)
+            eta = f", ETA {_duration((total - steps) / rate)}" if rate > 0 and total > steps else ""
+            parts.append(f"collect task {collected}/{self.num_tasks}: {steps}/{total} steps ({rate:.0f}/s{eta})")
+        else:
+            parts.append(f"collected {collected}/{self.num_tasks}")
+        lp = self.learner_progress
+        if lp.get("state") == "learning":
+            loss = f", loss {lp['loss']:.3f}" if isinstance(lp.get("loss"), (int, float)) else ""
+            eta = f", ETA {_duration(lp.get('eta_s'))}" if lp.get("eta_s") is not None else ""
+            steps = f" {lp.get('step')}/{lp.get('total')}" if lp.get("total") else ""
+            parts.append(f"learn task {lp.get('position')}: {lp.get('phase', 'starting')}{steps}{loss}{eta}")
+        else:
+            parts.append(f"learned {lp.get('learned', 0)}/{self.num_tasks}")
+        parts.append(self.eval_state or f"evaluated {len(self.board.rows)}/{self.num_tasks}")
+        return " | ".join(parts)
+
+    def _finish_collection(self) -> None:
+        """After the last task's report: stop the recorder (its file is finished) and ask for that file."""
+        if self._final_requested or len(self.collector_reports) < self.num_tasks:
+            return
+        recorder = self.processes["recorder"]
+        now = time.monotonic()
+        if self._recorder_stop_at is None:
+            self._recorder_stop_at = now + self.settings.final_returns_wait_s   # the report reaches the recorder too
+            return
+        if now < self._recorder_stop_at:
+            return
+        if recorder.alive and not recorder.stopping:
+            self.print(f"[{self.clock()}] all {self.num_tasks} tasks collected: stopping the recorder to finish "
+                       "the last file")
+            recorder.interrupt()
+            return
+        if recorder.alive:
+            return
+        self._final_requested = True
+        code = recorder.proc.returncode
+        if code != 0:
+            raise PipelineError(f"the recorder exited with code {code}; its log {recorder.log} ends with:\n"
+                                f"{recorder.tail()}")
+        files = sorted((self.run_dir / "datasets").glob("*.mcap"))
+        for path in files:
+            self.learn_pub.publish(String(data=json.dumps({"paths": [str(path)]})))
+        self.event("final_request", files=[str(p) for p in files])
+
+    # ---------------------------------------------------------------------------------------
+    # The sequence
+
+    def start_nodes(self) -> None:
+        env = child_env()
+        for name in ("learner", "policy", "eval_simulator", "recorder", "simulator"):
+            self.processes[name].start(env)
+            self.event("started", node=name, pid=self.processes[name].proc.pid)
+        self.print(f"[{self.clock()}] started learner, policy, eval simulator, recorder, simulator "
+                   f"(logs in {self.run_dir / 'logs'})")
+        timeout = self.settings.node_start_timeout_s
+        for client in (self.pause_client, self.hold_client, self.sim_params, self.policy_params):
+            self.wait_for(client.service_is_ready, f"the service {client.srv_name}", timeout)
+        self.call(self.pause_client, SetBool.Request(data=True), "pausing the evaluation simulator")
+        # The recorder must hear the first transition; the learner only needs to be up (announcements are latched).
+        self.wait_for(lambda: self.count_subscribers("/transition") >= 1 and bool(self.learner_progress),
+                      "the recorder and the learner", timeout)
+        self.processes["collector"].start(env)
+        self.event("started", node="collector", pid=self.processes["collector"].proc.pid)
+        self.print(f"[{self.clock()}] nodes ready; collector started")
+
+    def run(self) -> None:
+        self.start_nodes()
+        for position in range(self.num_tasks):
+            self.wait_for(lambda position=position: len(self.checkpoints) > position,
+                          f"the checkpoint of task {position}")
+            self.evaluate(position, self.checkpoints[position])
+
+    def evaluate(self, position: int, announcement: dict[str, Any]) -> None:
+        """Row `position`: every task j <= position through /eval/simulator and /eval/policy."""
+        path = str(announcement["path"])
+        manifest = json.loads((Path(path) / "manifest.json").read_text())
+        references = [(float(t["random_return"]), float(t["behavior_return"])) for t in manifest["tasks"]]
+        self.call(self.hold_client, SetBool.Request(data=True), "holding policy reloads")
+
+        def active() -> str:
+            return self.policy_active[-1].get("checkpoint", "") if self.policy_active else ""
+
+        try:
+            self.wait_for(lambda: active() == path, f"the policy node to serve {path}", 10.0)
+        except PipelineError:   # a newer one was in service already, or the announcement was held: load it
+            self.set_param(self.policy_params, "checkpoint", path)
+            self.wait_for(lambda: active() == path, f"the policy node to serve {path}", 60.0)
+        served = self.policy_active[-1]
+        self.event("eval_start", position=position, checkpoint=path)
+        episodes, returns, seconds = self.settings.eval_episodes, [], []
+        for task in range(position + 1):
+            self.eval_state = f"eval after task {position}: task {task}"
+            start = time.monotonic()
+            self.set_param(self.sim_params, "task_index", task)     # restarts the task: episode e uses seed + e
+            self.eval_returns = []
+            self.call(self.pause_client, SetBool.Request(data=False), "starting the evaluation")
+            self.wait_for(lambda: len(self.eval_returns) >= episodes, f"{episodes} evaluation episodes of task {task}")
+            self.call(self.pause_client, SetBool.Request(data=True), "pausing the evaluation")
+            got = self.eval_returns[:episodes]
+            if [int(e[0]) for e in got] != list(range(episodes)):
+                raise PipelineError(f"evaluation episodes of task {task} arrived as {[int(e[0]) for e in got]}")
+            returns.append([e[1] for e in got])
+            seconds.append(round(time.monotonic() - start, 3))
+        if active() != path:
+            raise PipelineError(f"the policy switched from {path} to {active()} during the evaluation")
+        self.call(self.hold_client, SetBool.Request(data=False), "releasing policy reloads")
+        self.eval_state = ""
+        row = self.board.add_row(position, list(range(position + 1)), returns, references, seconds,
+                                 {"checkpoint": path, "policy_checkpoint": served.get("checkpoint"),
+                                  "policy_source": served.get("source"), "episodes": episodes,
+                                  "seed": self.eval_seed})
+        self.event("eval_done", position=position, seconds=sum(seconds))
+        shown = " ".join(f"{r:.1f}" for r in row["returns"])
+        self.print(f"[{self.clock()}] evaluated checkpoint {position} over topics ({episodes} episodes per task, "
+                   f"{sum(seconds):.1f} s): returns {shown}\n{self.board.format()}")
+
+    # ---------------------------------------------------------------------------------------
+    # Results and shutdown
+
+    def results(self) -> dict[str, Any] | None:
+        if not self.board.rows:
+            return None
+        last = max(self.board.rows)
+        manifest = json.loads((Path(self.board.rows[last]["checkpoint"]) / "manifest.json").read_text())
+        specs = [t["spec"] for t in manifest["tasks"]]
+        datasets = [{"task": d.get("task_spec"), "path": d.get("path"), "transitions": d.get("transitions"),
+                     "behavior_return": d.get("behavior_return"), "random_return": d.get("random_return")}
+                    for d in self.datasets]
+        extra = {"pipeline": {
+            "profile": str(self.profile.path), "run_dir": str(self.run_dir), "transport": "ros2 topics (Fast DDS)",
+            "wall_seconds": round(time.monotonic() - self.started, 1), "complete": len(self.board.rows) ==
+            self.num_tasks, "eval_episodes": self.settings.eval_episodes, "eval_seed": self.eval_seed,
+            "timeline": self.timeline, "policy_switches": self.policy_active,
+            "collector_reports": self.collector_reports,
+            "logs": {name: str(p.log) for name, p in self.processes.items()}}}
+        return self.board.document(specs[:self.num_tasks], datasets, manifest["config"],
+                                   self.settings.eval_episodes, self.eval_seed, manifest.get("history", []),
+                                   [c["path"] for c in self.checkpoints], extra)
+
+    def write_results(self) -> list[Path]:
+        from cugro_ros.core.evaluation.report import format_table, plot_results, write_json
+
+        doc = self.results()
+        if doc is None:
+            return []
+        paths = [write_json(self.run_dir / "results.json", doc)]
+        try:
+            paths += plot_results(doc, self.run_dir)
+        except Exception as exc:  # a plot must not lose the results
+            self.print(f"plots failed: {exc}")
+        self.print(format_table(doc))
+        return paths
+
+    def stop_nodes(self) -> None:
+        """SIGINT in order: producers, then the recorder (it finishes its file), then the rest."""
+        timeout = self.settings.stop_timeout_s
+        for group in (("collector", "simulator"), ("recorder",), ("learner", "policy", "eval_simulator")):
+            procs = [self.processes[name] for name in group]
+            for proc in procs:
+                proc.interrupt()
+            for proc in procs:
+                code = proc.wait(timeout)
+                if code not in (None, 0):
+                    self.print(f"node '{proc.name}' exited with code {code} (log: {proc.log})")
+
+    def destroy_node(self) -> None:
+        self.executor_.shutdown()
+        super().destroy_node()

@@ -1,0 +1,520 @@
+"""The `policy` node: serves a CuGRO checkpoint, one action per observation, with the current task's head.
+
+    ros2 run cugro_ros policy --ros-args -p checkpoint:=runs/ckpt            # a run directory or a task_NN/
+    ros2 run cugro_ros policy --ros-args -p checkpoint:=runs/ckpt/task_02 -p task_index:=1   # no task topic
+
+Topics (names relative, see docs/pipeline.md):
+
+- `observation` (Float64MultiArray, as the simulator publishes it): answered on `action` with
+  `CuGROPolicy.act(obs, head)`, the SfBC selection with the critic head of the current task;
+- `task` (std_msgs/String JSON TaskSpec, latched): picks the head: the checkpoint's task with the
+  same family, index and parameters. A task the checkpoint has not learned gets no action (never
+  a guess): an ERROR on /diagnostics names it, and every such observation is counted;
+- `checkpoint` (std_msgs/String JSON, latched, the learner's announcements): hot reload. The new
+  checkpoint is loaded in a thread beside the one in service and swapped in on the executor
+  between two observations; one that fails to load is reported and the old one keeps serving.
+  Paths from announcements must be complete checkpoints inside `checkpoint_roots` (nodes/paths.py);
+- `~/active` (latched JSON): the checkpoint in service, published at every switch;
+- `~/hold` (std_srvs/SetBool): true holds reloads (the newest announcement waits), false loads it:
+  an evaluation can finish with the checkpoint it started with;
+- `/diagnostics`: decision time per step (last, p50, p99, max over the period), counts of served
+  and rejected observations by reason.
+
+Bad observations (wrong length, NaN/inf) are rejected, counted and reported; the node keeps
+serving. An observation that came while no policy or head was available is answered as soon as
+one is (lockstep simulators wait on it), unless the task changed meanwhile.
+"""
+
+from __future__ import annotations
+
+import array
+import dataclasses
+import json
+import sys
+import threading
+import time
+from collections import Counter, deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool
+
+from cugro_ros.core.tasks import TaskSpec, TaskSpecError
+from cugro_ros.nodes import common
+from cugro_ros.nodes.paths import PathRefused, check_complete_checkpoint, complete_checkpoint
+
+ACTIVE_TOPIC = "~/active"
+REJECT_REASONS = ("wrong_length", "not_finite", "unknown_task", "no_task", "no_policy")
+POLL_PERIOD_S = 0.02
+ANNOUNCEMENT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+
+
+class ConfigError(ValueError):
+    """A parameter value is invalid; the message names the parameter."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyParams:
+    checkpoint: str = ""
+    checkpoint_roots: tuple[str, ...] = ()
+    follow_announcements: bool = True
+    task_index: int = -1
+    seed: int = 0
+    deterministic: bool = False
+    acting_steps: int = 0
+    num_candidates: int = 0
+    torch_threads: int = 1
+    diagnostics_period_s: float = 1.0
+
+
+FIELDS = tuple(f.name for f in dataclasses.fields(PolicyParams))
+READ_ONLY = ("torch_threads", "diagnostics_period_s")
+
+
+def resolve_checkpoint(path: str) -> Path:
+    """A task_NN/ checkpoint, or a run directory's newest complete one; raises ConfigError."""
+    from cugro_ros.core.cugro.checkpoint import CheckpointError
+    from cugro_ros.core.cugro.trainer import latest_checkpoint
+
+    try:
+        found = latest_checkpoint(Path(path).expanduser()).resolve()
+        return check_complete_checkpoint(found)
+    except (CheckpointError, PathRefused) as exc:
+        raise ConfigError(f"checkpoint: {exc}") from None
+
+
+def check_params(p: PolicyParams) -> None:
+    if p.acting_steps < 0 or p.num_candidates < 0:
+        raise ConfigError("acting_steps and num_candidates must be >= 0 (0: the checkpoint's)")
+    if p.task_index < -1:
+        raise ConfigError(f"task_index must be >= -1 (-1: from the task topic), got {p.task_index}")
+    if p.seed < 0:
+        raise ConfigError(f"seed must be >= 0, got {p.seed}")
+
+
+@dataclasses.dataclass
+class Served:
+    """A loaded checkpoint and what the node needs to act with it."""
+
+    policy: Any                  # CuGROPolicy
+    path: Path
+    mtime_ns: int
+    source: str
+    load_seconds: float
+    loaded_ns: int = dataclasses.field(default_factory=time.time_ns)
+    actions: int = 0
+
+    @property
+    def tasks(self) -> list[TaskSpec]:
+        return self.policy.tasks
+
+    def describe(self) -> dict[str, Any]:
+        return {"checkpoint": str(self.path), "num_tasks": len(self.tasks), "tasks": [t.to_dict() for t in self.tasks],
+                "method": self.policy.learner.method.name, "source": self.source,
+                "load_seconds": round(self.load_seconds, 3), "loaded_unix_ns": self.loaded_ns,
+                "acting": dataclasses.asdict(self.policy.acting)}
+
+
+def _manifest_mtime(path: Path) -> int:
+    try:
+        return (path / "manifest.json").stat().st_mtime_ns
+    except OSError:
+        return -1
+
+
+class PolicyNode(Node):
+    def __init__(self, **node_kwargs: Any):
+        super().__init__("policy", **node_kwargs)
+        try:
+            self._params = self._declare_parameters()
+            check_params(self._params)
+            import torch
+
+            if self._params.torch_threads > 0:
+                torch.set_num_threads(self._params.torch_threads)
+            self.served: Served | None = None
+            if self._params.checkpoint:
+                path = resolve_checkpoint(self._params.checkpoint)
+                self.served = self._load(path, "parameter")
+        except Exception:
+            self.destroy_node()
+            raise
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._staged: PolicyParams | None = None
+
+        self.task: TaskSpec | None = None
+        self.head: int | None = None
+        self.head_error = "no task spec received yet"
+        self.rejected: Counter[str] = Counter({r: 0 for r in REJECT_REASONS})
+        self.counts: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()
+        self.last_error = ""
+        self.history: list[dict[str, Any]] = []        # every switch: checkpoint, source, time
+        self._pending_obs: np.ndarray | None = None
+        self._held = False
+        self._held_request: tuple[Path, str] | None = None
+        self._loading: tuple[Path, str] | None = None
+        self._queued: tuple[Path, str] | None = None
+        self._loaded: tuple[Path, str, Served | None, str] | None = None
+        self._decision_s: deque[float] = deque(maxlen=10000)
+        self._last_decision_s = float("nan")
+        self._diag_mark = (0, 0)   # (decisions, rejections) at the last report
+
+        self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
+        self._active_pub = self.create_publisher(String, ACTIVE_TOPIC, common.LATCHED_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._action_msg = Float64MultiArray()
+        self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS)
+        self.create_subscription(String, common.CHECKPOINT_TOPIC, self._on_checkpoint, ANNOUNCEMENT_QOS)
+        self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.OBSERVATION_QOS)
+        self.create_service(SetBool, "~/hold", self._on_hold)
+        self.create_timer(POLL_PERIOD_S, self._on_poll)
+        self.create_timer(self._params.diagnostics_period_s, self._on_diagnostics)
+        if self.served is not None:
+            self._switched(self.served)
+        self._update_head()
+        roots = self.roots()
+        self.get_logger().info(
+            "policy ready: " + (f"serving {self.served.path} ({len(self.served.tasks)} task(s))" if self.served
+                                else "no checkpoint yet, waiting for one on 'checkpoint'")
+            + (f"; announcements accepted inside {[str(r) for r in roots]}" if roots
+               else "; announcements refused (no checkpoint_roots)"))
+
+    # ---------------------------------------------------------------------------------------
+    # Parameters
+
+    def _declare_parameters(self) -> PolicyParams:
+        d = PolicyParams()
+        docs = {
+            "checkpoint": "checkpoint to serve: a task_NN/ directory or a run directory (its newest); setting it "
+                          "loads it (hot reload)",
+            "checkpoint_roots": "directories inside which checkpoints from announcements are accepted "
+                                "(empty: the run directory of `checkpoint`, if set)",
+            "follow_announcements": "load every checkpoint announced on `checkpoint`",
+            "task_index": "-1: the head comes from the task topic; >= 0: always act with this task's head",
+            "seed": "seed of the acting draws; reseeded to seed + 7919 k at every task message (head k)",
+            "deterministic": "arg-max over the candidates instead of the softmax draw",
+            "acting_steps": "diffusion solver steps per decision (0: the checkpoint's acting.steps)",
+            "num_candidates": "candidate actions per decision (0: the checkpoint's acting.num_candidates)",
+            "torch_threads": "torch threads for acting",
+            "diagnostics_period_s": "seconds between /diagnostics reports",
+        }
+        ranges = {"task_index": (-1, 10**6), "seed": (0, 2**31 - 1), "acting_steps": (0, 10**4),
+                  "num_candidates": (0, 10**5), "torch_threads": (0, 256), "diagnostics_period_s": (0.01, 3600.0)}
+        values = {}
+        for name in FIELDS:
+            desc = ParameterDescriptor(name=name, description=docs[name], read_only=name in READ_ONLY)
+            if name in ranges:
+                lo, hi = ranges[name]
+                if isinstance(lo, int):
+                    desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+                else:
+                    desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+            default = getattr(d, name)
+            if isinstance(default, tuple):
+                value = self.declare_parameter(name, list(default) if default else Parameter.Type.STRING_ARRAY,
+                                               desc).value
+                values[name] = tuple(value or ())
+            else:
+                values[name] = self.declare_parameter(name, default, desc).value
+        return PolicyParams(**values)
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        changes = {p.name: (tuple(p.value or ()) if p.name == "checkpoint_roots" else p.value)
+                   for p in params if p.name in FIELDS}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            new = dataclasses.replace(self._params, **changes)
+            check_params(new)
+            if "checkpoint" in changes and new.checkpoint:
+                resolve_checkpoint(new.checkpoint)
+        except (ConfigError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._staged = new
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        if self._staged is None:
+            return
+        old, self._params, self._staged = self._params, self._staged, None
+        names = {p.name for p in params}
+        if "checkpoint" in names and self._params.checkpoint:
+            self._request(resolve_checkpoint(self._params.checkpoint), "parameter", force=True)
+        if self.served is not None and (old.acting_steps, old.num_candidates) != (self._params.acting_steps,
+                                                                                  self._params.num_candidates):
+            self.served.policy.set_acting(**self._acting_overrides())
+        if old.task_index != self._params.task_index:
+            self._update_head()
+
+    def roots(self) -> list[Path]:
+        if self._params.checkpoint_roots:
+            return [Path(r) for r in self._params.checkpoint_roots if r]
+        if self._params.checkpoint:
+            try:
+                found = resolve_checkpoint(self._params.checkpoint)
+            except ConfigError:
+                return []
+            return [found.parent]
+        return []
+
+    # ---------------------------------------------------------------------------------------
+    # Loading and switching
+
+    def _acting_overrides(self) -> dict[str, Any]:
+        p = self._params
+        return {"steps": p.acting_steps or None, "num_candidates": p.num_candidates or None}
+
+    def _load(self, path: Path, source: str) -> Served:
+        from cugro_ros.core.cugro.policy import CuGROPolicy
+
+        start = time.perf_counter()
+        policy = CuGROPolicy.from_checkpoint(path, seed=self._params.seed, **self._acting_overrides())
+        return Served(policy, path, _manifest_mtime(path), source, time.perf_counter() - start)
+
+    def _on_checkpoint(self, msg: String) -> None:
+        if not self._params.follow_announcements:
+            return
+        try:
+            payload = json.loads(msg.data)
+            path = payload["path"] if isinstance(payload, dict) else None
+            if not isinstance(path, str):
+                raise ValueError("an announcement is a JSON object with a string 'path'")
+        except (ValueError, KeyError) as exc:
+            self.counts["bad_announcements"] += 1
+            self.get_logger().warn(f"ignored a bad announcement on '{common.CHECKPOINT_TOPIC}': {exc}")
+            return
+        try:
+            resolved = complete_checkpoint(path, self.roots())
+        except PathRefused as exc:
+            self.refused[exc.reason] += 1
+            self.get_logger().warn(f"refused checkpoint path ({exc.reason}): {exc}")
+            return
+        self._request(resolved, "announcement")
+
+    def _request(self, path: Path, source: str, force: bool = False) -> None:
+        """Load `path` beside the policy in service (unless it is the one in service, unchanged)."""
+        if not force and self.served is not None and self.served.path == path \
+                and self.served.mtime_ns == _manifest_mtime(path):
+            return
+        if self._held and source == "announcement":
+            self._held_request = (path, source)
+            self.get_logger().info(f"reloads are held: {path} waits")
+            return
+        if self._loading is not None:
+            self._queued = (path, source)   # the newest request wins once the running load is done
+            return
+        self._loading = (path, source)
+
+        def work() -> None:
+            try:
+                self._loaded = (path, source, self._load(path, source), "")
+            except Exception as exc:  # CheckpointError, ValueError, torch errors: reported, old one serves on
+                self._loaded = (path, source, None, f"{type(exc).__name__}: {exc}")
+
+        threading.Thread(target=work, name="policy-load", daemon=True).start()
+
+    def _on_poll(self) -> None:
+        if self._loaded is None:
+            return
+        path, source, served, error = self._loaded
+        self._loaded, self._loading = None, None
+        if served is None:
+            self.counts["load_failures"] += 1
+            still = f"; still serving {self.served.path}" if self.served else "; no policy in service"
+            self.last_error = f"checkpoint {path} failed to load: {error}{still}"
+            self.get_logger().error(self.last_error)
+        else:
+            # The executor runs one callback at a time: this swap falls between two observations.
+            self.served = served
+            self.last_error = ""
+            self._switched(served)
+            self._update_head()
+        if self._queued is not None:
+            queued, self._queued = self._queued, None
+            self._request(*queued)
+
+    def _switched(self, served: Served) -> None:
+        self.counts["switches"] += 1
+        entry = served.describe()
+        self.history.append(entry)
+        self._active_pub.publish(common.json_msg(entry))
+        self.get_logger().info(f"serving {served.path} ({len(served.tasks)} task(s), from {served.source}, "
+                               f"loaded in {served.load_seconds:.2f} s)")
+
+    def _on_hold(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        self._held = bool(request.data)
+        response.success = True
+        if self._held:
+            response.message = "reloads held"
+        else:
+            waiting, self._held_request = self._held_request, None
+            response.message = "reloads resumed" + (f": loading {waiting[0]}" if waiting else "")
+            if waiting is not None:
+                self._request(*waiting)
+        return response
+
+    # ---------------------------------------------------------------------------------------
+    # Task and head
+
+    def _on_task(self, msg: String) -> None:
+        try:
+            spec = TaskSpec.from_json(msg.data)
+        except TaskSpecError as exc:
+            self.counts["bad_tasks"] += 1
+            self.get_logger().error(f"ignored a bad task spec on '{common.TASK_TOPIC}': {exc}")
+            return
+        if spec != self.task:
+            self._pending_obs = None   # an unanswered observation belonged to the previous task
+        self.task = spec
+        self._update_head()
+
+    def _update_head(self) -> None:
+        """Which critic head the current task uses, or why there is none."""
+        old = self.head
+        self.head, self.head_error = None, ""
+        if self.served is None:
+            self.head_error = "no checkpoint loaded yet"
+        elif self._params.task_index >= 0:
+            if self._params.task_index < len(self.served.tasks):
+                self.head = self._params.task_index
+            else:
+                self.head_error = (f"task_index {self._params.task_index} is not learned by {self.served.path} "
+                                   f"(it knows tasks 0..{len(self.served.tasks) - 1})")
+        elif self.task is None:
+            self.head_error = "no task spec received yet on 'task'"
+        else:
+            spec = self.task
+            for k, known in enumerate(self.served.tasks):
+                if (known.family, known.index, known.params) == (spec.family, spec.index, spec.params):
+                    self.head = k
+                    break
+            else:
+                known = ", ".join(t.describe() for t in self.served.tasks)
+                self.head_error = f"task {spec.describe()} is not learned by {self.served.path} (it knows: {known})"
+        if self.head is not None:
+            self.served.policy.reseed(self._params.seed + 7919 * self.head)
+            if self._pending_obs is not None:
+                obs, self._pending_obs = self._pending_obs, None
+                self._act(obs, time.perf_counter())
+        elif self.served is not None and (old is not None or self.task is not None):
+            self.get_logger().error(f"no action will be sent: {self.head_error}", throttle_duration_sec=2.0)
+
+    # ---------------------------------------------------------------------------------------
+    # Acting
+
+    def _on_observation(self, msg: Float64MultiArray) -> None:
+        start = time.perf_counter()
+        obs = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) else \
+            np.asarray(msg.data, dtype=np.float64)
+        if self.served is None or self.head is None:
+            reason = "no_policy" if self.served is None else ("no_task" if self.task is None and
+                                                               self._params.task_index < 0 else "unknown_task")
+            self.rejected[reason] += 1
+            self._pending_obs = obs.copy()
+            log = self.get_logger().warn if reason == "no_policy" else self.get_logger().error
+            log(f"observation not answered: {self.head_error}", throttle_duration_sec=2.0)
+            return
+        self._act(obs, start)
+
+    def _act(self, obs: np.ndarray, start: float) -> None:
+        served = self.served
+        if obs.shape != (served.policy.state_dim,):
+            self.rejected["wrong_length"] += 1
+            self.get_logger().warn(f"observation rejected: {obs.size} values, {served.path} takes "
+                                   f"{served.policy.state_dim}", throttle_duration_sec=1.0)
+            return
+        if not np.all(np.isfinite(obs)):
+            self.rejected["not_finite"] += 1
+            self.get_logger().warn("observation rejected: it contains NaN or inf", throttle_duration_sec=1.0)
+            return
+        action = served.policy.act(obs, self.head, self._params.deterministic)
+        self._action_msg.data = array.array("d", np.ascontiguousarray(action, dtype=np.float64).tobytes())
+        self._action_pub.publish(self._action_msg)
+        served.actions += 1
+        self.counts["actions"] += 1
+        self._last_decision_s = time.perf_counter() - start
+        self._decision_s.append(self._last_decision_s)
+
+    # ---------------------------------------------------------------------------------------
+    # Diagnostics
+
+    def decision_stats(self, recent: int | None = None) -> dict[str, float]:
+        times = np.array(list(self._decision_s)[-recent:] if recent else self._decision_s) * 1e3
+        if times.size == 0:
+            return {}
+        return {"p50_ms": float(np.percentile(times, 50)), "p99_ms": float(np.percentile(times, 99)),
+                "max_ms": float(times.max()), "count": int(times.size)}
+
+    def _on_diagnostics(self) -> None:
+        decided, rejected_before = self._diag_mark
+        rejected = sum(self.rejected.values())
+        new = self.counts["actions"] - decided
+        self._diag_mark = (self.counts["actions"], rejected)
+        stats = self.decision_stats(recent=new) if new else {}
+        values: dict[str, Any] = {
+            "checkpoint": str(self.served.path) if self.served else "",
+            "num_tasks": len(self.served.tasks) if self.served else 0,
+            "task": self.task.describe() if self.task else "",
+            "head": "" if self.head is None else self.head,
+            "actions": self.counts["actions"],
+            "actions_with_checkpoint": self.served.actions if self.served else 0,
+            "last_decision_ms": f"{self._last_decision_s * 1e3:.3f}",
+            **{f"decision_{k}": (f"{v:.3f}" if isinstance(v, float) else v) for k, v in stats.items()},
+            **{f"rejected_{k}": v for k, v in self.rejected.items()},
+            "rejected_total": rejected,
+            "refused_paths": sum(self.refused.values()),
+            **{f"refused_{k}": v for k, v in self.refused.items()},
+            "load_failures": self.counts["load_failures"],
+            "switches": self.counts["switches"],
+            "reloads_held": self._held,
+            "last_error": self.last_error,
+        }
+        unanswered = rejected > rejected_before
+        if self.head is None and self.served is not None and (self.task is not None or self._params.task_index >= 0):
+            level, message = 2, f"no action: {self.head_error}"        # a task this checkpoint has not learned
+        elif self.head is None:
+            level, message = (2 if unanswered else 1), f"no action: {self.head_error}"   # nothing to act with yet
+        elif self.last_error:
+            level, message = 2, self.last_error
+        elif unanswered or sum(self.refused.values()):
+            level, message = 1, "serving; some observations or paths were rejected"
+        else:
+            level, message = 0, f"serving head {self.head}"
+        self._diag_pub.publish(common.diagnostic_status(self, message, values, level))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Init, spin until SIGINT/SIGTERM, shut down cleanly; exit 1 on an invalid start-up configuration."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PolicyNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        print(f"policy: invalid configuration: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
