@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import signal
 import subprocess
 import sys
 import time
@@ -208,15 +209,14 @@ def test_installed_executables_collect_a_sequence(tmp_path):
                                         "-p warmup_steps:=20", f"-p output_dir:={tmp_path}", "-p exit_when_done:=true"),
                               env=env, capture_output=True, text=True, timeout=60)
     finally:
-        sim.terminate()
+        sim.send_signal(signal.SIGINT)  # Ctrl-C, as after `ros2 run`; its clean exit is test_simulator_node's
         _, sim_err = sim.communicate(timeout=10)
-    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.returncode == 0, done.stderr[-2000:] + "\nsimulator:\n" + sim_err[-2000:]
     assert "collection finished: the simulator has no next task" in done.stderr, done.stderr[-2000:]
     files = sorted(tmp_path.glob("*.mcap"))
     assert [f.name for f in files] == ["task000_hopper_vel.mcap", "task001_hopper_vel.mcap"]
     data = load_dataset(files[1])
     assert len(data) == 60 and data.metadata["agent"] == "sac" and data.spec.params == {"goal_velocity": 0.3}
-    assert sim.returncode == 0, sim_err[-2000:]
 
 
 @pytest.mark.skipif(not (INSTALL_LIB / "collector").exists(), reason="run scripts/setup.sh (colcon build) first")

@@ -179,18 +179,53 @@ def build_loop_for(spec: TaskSpec, config: CollectConfig, base_seed: int) -> Age
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
+class Evaluation:
+    """Full episodes of `policy` on a fresh simulator (episode e reset with seed + e), steppable in slices.
+
+    `advance(n)` does at most n env steps, so that a node can run an evaluation from a timer
+    without blocking its executor; `evaluate_returns` runs one to the end.
+    """
+
+    def __init__(self, spec: TaskSpec, policy: Policy, episodes: int, seed: int):
+        self.policy, self.episodes = policy, episodes
+        self.sim: TaskSimulator | None = TaskSimulator(spec, seed=seed)
+        self.returns: list[float] = []
+
+    @property
+    def done(self) -> bool:
+        return len(self.returns) >= self.episodes
+
+    def advance(self, max_steps: int) -> bool:
+        """Step up to `max_steps`; True once `episodes` episodes are finished (the env is then closed)."""
+        for _ in range(max_steps):
+            if self.done:
+                break
+            t = self.sim.step(self.policy(self.sim.obs))
+            if t.done:
+                self.returns.append(t.episode_return)
+        if self.done:
+            self.close()
+        return self.done
+
+    def close(self) -> None:
+        if self.sim is not None:
+            self.sim.close()
+            self.sim = None
+
+
 def evaluate_returns(spec: TaskSpec, policy: Policy, episodes: int, seed: int) -> list[float]:
     """Returns of `episodes` full episodes of `policy` on a fresh simulator (episode e: seed + e)."""
-    sim = TaskSimulator(spec, seed=seed)
-    returns: list[float] = []
+    return evaluate_returns_of(Evaluation(spec, policy, episodes, seed))
+
+
+def evaluate_returns_of(evaluation: Evaluation) -> list[float]:
+    """Run `evaluation` to the end; its episode returns."""
     try:
-        while len(returns) < episodes:
-            t = sim.step(policy(sim.obs))
-            if t.done:
-                returns.append(t.episode_return)
+        while not evaluation.advance(10_000):
+            pass
     finally:
-        sim.close()
-    return returns
+        evaluation.close()
+    return evaluation.returns
 
 
 def uniform_policy(action_low, action_high, seed: int) -> Policy:
@@ -199,14 +234,28 @@ def uniform_policy(action_low, action_high, seed: int) -> Policy:
     return lambda obs: rng.uniform(action_low, action_high)
 
 
+def reference_evaluations(spec: TaskSpec, loop: AgentLoop, config: CollectConfig) -> tuple[Evaluation, Evaluation]:
+    """The two evaluations of a finished task: the agent's deterministic policy, and a uniform-random one."""
+    behavior = Evaluation(spec, lambda o: loop.agent.act(o, deterministic=True), config.eval_episodes,
+                          config.eval_seed)
+    random = Evaluation(spec, uniform_policy(loop.action_low, loop.action_high, config.eval_seed),
+                        config.eval_episodes, config.eval_seed)
+    return behavior, random
+
+
 def finish_dataset(spec: TaskSpec, loop: AgentLoop, config: CollectConfig, seed: int, wall_time_s: float,
-                   source: str, extra: dict[str, Any] | None = None) -> Dataset:
-    """`seed` is the run's base seed (the agent's is `task_seed(seed, spec.index)`)."""
-    """Evaluate the trained agent and a random policy, and wrap the loop's replay stream as a Dataset."""
-    behavior = evaluate_returns(spec, lambda o: loop.agent.act(o, deterministic=True), config.eval_episodes,
-                                config.eval_seed)
-    random = evaluate_returns(spec, uniform_policy(loop.action_low, loop.action_high, config.eval_seed),
-                              config.eval_episodes, config.eval_seed)
+                   source: str, extra: dict[str, Any] | None = None,
+                   returns: tuple[list[float], list[float]] | None = None) -> Dataset:
+    """Wrap the loop's replay stream as a Dataset with its behavior and random returns.
+
+    `seed` is the run's base seed (the agent's is `task_seed(seed, spec.index)`). `returns`:
+    (behavior, random) episode returns of `reference_evaluations` already run; if None they are
+    run here.
+    """
+    if returns is None:
+        evaluations = reference_evaluations(spec, loop, config)
+        returns = tuple(evaluate_returns_of(e) for e in evaluations)
+    behavior, random = returns
     kind, agent_config = config.agent_setup(spec.family)
     arrays = loop.buffer.arrays()
     metadata = {

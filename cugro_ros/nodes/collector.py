@@ -12,7 +12,7 @@ In lockstep with the simulator, over its topics (names relative, see docs/interf
   to `AgentLoop.observe`, which stores it and does the update(s) past warm-up.
 
 After `steps_per_task` transitions it stops acting, evaluates the agent and a uniform-random
-policy on a local `TaskSimulator` in a worker thread (the executor stays responsive), saves the
+policy on a local `TaskSimulator` in short timer slices (the executor stays responsive), saves the
 dataset to `output_dir` (if set), publishes a JSON report on the latched `~/done` and asks the
 simulator for the next task through its `next_task` std_srvs/Trigger service. `/diagnostics`
 reports steps, steps/s, updates/s and the last episode return about once per second.
@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-import threading
 import time
 from typing import Any
 
@@ -50,6 +49,7 @@ from cugro_ros.core.collect import (
     build_loop_for,
     finish_dataset,
     load_profile,
+    reference_evaluations,
     save_dataset,
     task_seed,
 )
@@ -58,7 +58,11 @@ from cugro_ros.core.tasks import TaskSpec, TaskSpecError
 from cugro_ros.nodes import common
 
 DONE_TOPIC = "~/done"  # std_msgs/String, JSON report of the last finished task, latched
-POLL_PERIOD_S = 0.05   # how often the executor checks on the evaluation thread and the next-task call
+POLL_PERIOD_S = 0.05   # how often the executor checks on the next-task service call
+EVAL_PERIOD_S = 0.001  # evaluation timer period while a finished task is being evaluated
+EVAL_SLICE_STEPS = 50  # env steps per evaluation timer callback (a few ms: the executor stays responsive)
+REPORTED_METADATA = ("agent", "updates", "seed", "agent_seed", "wall_time_s", "foreign_transitions", "steps_per_s",
+                     "warmup_steps_per_s", "learning_steps_per_s")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +121,8 @@ class TaskRun:
     foreign: int = 0                         # transitions whose action is not the one this node sent
     seq_gaps: int = 0
     finished: bool = False
+    wall: float = 0.0                        # seconds from the task spec to the last transition
+    evaluations: tuple = ()                  # (behavior, random) core.collect.Evaluation, once finished
 
 
 class CollectorNode(Node):
@@ -146,8 +152,7 @@ class CollectorNode(Node):
         self.reports: list[dict[str, Any]] = []   # one per finished task, as published on ~/done
         self.finished = False                      # exit_when_done: main() stops spinning
         self._early_obs: np.ndarray | None = None  # an observation that came before the first task spec
-        self._worker: threading.Thread | None = None
-        self._result: tuple[TaskRun, dict[str, Any] | None, str] | None = None
+        self._finishing: list[TaskRun] = []  # finished tasks whose evaluation is under way
         self._want_next = False
         self._next_future = None
         self._counts = {"bad_tasks": 0, "bad_observations": 0, "bad_transitions": 0, "ignored_transitions": 0,
@@ -155,6 +160,8 @@ class CollectorNode(Node):
         self._diag_last = (time.monotonic(), 0, 0)
         self.create_timer(self._params.diagnostics_period_s, self._on_diagnostics)
         self.create_timer(POLL_PERIOD_S, self._on_poll)
+        self._eval_timer = self.create_timer(EVAL_PERIOD_S, self._on_evaluate)
+        self._eval_timer.cancel()  # reset() when a task finishes
         self.get_logger().info(f"collector ready: profile '{self._config.name}', {self._config.steps} steps per "
                                f"task ({self._config.warmup_steps} warm-up), agent {self._config.agent}, "
                                f"seed {self._params.seed}; waiting for a task on '{common.TASK_TOPIC}'")
@@ -306,57 +313,77 @@ class CollectorNode(Node):
             self._act(obs)
 
     # ---------------------------------------------------------------------------------------
-    # End of a task: evaluate and save off the executor thread, report, ask for the next task
+    # End of a task: evaluate in slices from a timer, save, report, ask for the next task
 
     def _finish(self, run: TaskRun) -> None:
         run.finished = True
         self.state = self.FINISHING
-        wall = time.perf_counter() - run.started
-        output_dir = self._params.output_dir
-        extra = {"transport": "ros2 topics", "node": self.get_fully_qualified_name(),
-                 "foreign_transitions": run.foreign, "seq_gaps": run.seq_gaps}
-        self.get_logger().info(f"task {run.spec.describe()}: {run.loop.steps} steps in {wall:.1f} s "
-                               f"({run.loop.steps / wall:.0f} steps/s, {run.loop.stats.updates} updates); evaluating")
+        run.wall = time.perf_counter() - run.started
+        self.get_logger().info(f"task {run.spec.describe()}: {run.loop.steps} steps in {run.wall:.1f} s "
+                               f"({run.loop.steps / run.wall:.0f} steps/s, {run.loop.stats.updates} updates); "
+                               "evaluating")
+        try:
+            run.evaluations = reference_evaluations(run.spec, run.loop, run.config)
+        except Exception as exc:  # e.g. the env cannot be built: reported, the node keeps running
+            self._report(run, None, f"{type(exc).__name__}: {exc}")
+            return
+        self._finishing.append(run)
+        self._eval_timer.reset()
 
-        def work() -> None:
-            try:
-                dataset = finish_dataset(run.spec, run.loop, run.config, self._params.seed, wall,
-                                         source="collector node", extra=extra)
-                path = str(save_dataset(dataset, output_dir)) if output_dir else ""
-                report = {"task": run.spec.to_dict(), "transitions": len(dataset), "path": path,
-                          "behavior_return": dataset.behavior_return, "random_return": dataset.random_return,
-                          **{k: dataset.metadata[k] for k in ("agent", "updates", "seed", "agent_seed", "wall_time_s",
-                                                              "foreign_transitions", "steps_per_s",
-                                                              "warmup_steps_per_s", "learning_steps_per_s")}}
-                self._result = (run, report, "")
-            except Exception as exc:  # reported on the executor thread; the node keeps running
-                self._result = (run, None, f"{type(exc).__name__}: {exc}")
+    def _on_evaluate(self) -> None:
+        """A slice of the evaluation (EVAL_SLICE_STEPS env steps); at its end build, save and report the dataset.
 
-        self._worker = threading.Thread(target=work, name="collector-evaluate", daemon=True)
-        self._worker.start()
+        Run from a timer on the executor thread, not in a worker thread: torch's intra-op thread
+        count is per OS thread (OpenMP), so a new thread ignores `torch.set_num_threads(1)` and
+        its default 2-thread team ran this evaluation 15-30x slower on the loaded 2-core machine.
+        """
+        if not self._finishing:
+            self._eval_timer.cancel()
+            return
+        run = self._finishing[0]
+        try:
+            for evaluation in run.evaluations:
+                if not evaluation.done:
+                    evaluation.advance(EVAL_SLICE_STEPS)
+                    return
+            behavior, random = (e.returns for e in run.evaluations)
+            extra = {"transport": "ros2 topics", "node": self.get_fully_qualified_name(),
+                     "foreign_transitions": run.foreign, "seq_gaps": run.seq_gaps}
+            dataset = finish_dataset(run.spec, run.loop, run.config, self._params.seed, run.wall,
+                                     source="collector node", extra=extra, returns=(behavior, random))
+            output_dir = self._params.output_dir
+            path = str(save_dataset(dataset, output_dir)) if output_dir else ""
+            report = {"task": run.spec.to_dict(), "transitions": len(dataset), "path": path,
+                      "behavior_return": dataset.behavior_return, "random_return": dataset.random_return,
+                      **{k: dataset.metadata[k] for k in REPORTED_METADATA}}
+            error = ""
+        except Exception as exc:  # reported; the node keeps running
+            report, error = None, f"{type(exc).__name__}: {exc}"
+            for evaluation in run.evaluations:
+                evaluation.close()
+        self._finishing.pop(0)
+        self._report(run, report, error)
+
+    def _report(self, run: TaskRun, report: dict[str, Any] | None, error: str) -> None:
+        if report is None:
+            self._counts["failed_tasks"] += 1
+            self.get_logger().error(f"task {run.spec.describe()}: evaluation/saving failed: {error}")
+            report = {"task": run.spec.to_dict(), "error": error}
+        else:
+            self.get_logger().info(f"task {run.spec.describe()} done: {report['transitions']} transitions, "
+                                   f"behavior return {report['behavior_return']:.1f}, random return "
+                                   f"{report['random_return']:.1f}" + (f" -> {report['path']}" if report["path"]
+                                                                       else ""))
+        self.reports.append(report)
+        self._done_pub.publish(common.json_msg(report))
+        if self.task_run is run:
+            self.state = self.DONE
+            if self._params.max_tasks and len(self.reports) >= self._params.max_tasks:
+                self._all_done(f"{len(self.reports)} task(s) collected (max_tasks)")
+            elif self._params.request_next_task:
+                self._want_next = True
 
     def _on_poll(self) -> None:
-        if self._result is not None:
-            run, report, error = self._result
-            self._result = None
-            if report is None:
-                self._counts["failed_tasks"] += 1
-                self.get_logger().error(f"task {run.spec.describe()}: evaluation/saving failed: {error}")
-                report = {"task": run.spec.to_dict(), "error": error}
-            else:
-                self.get_logger().info(f"task {run.spec.describe()} done: {report['transitions']} transitions, "
-                                       f"behavior return {report['behavior_return']:.1f}, random return "
-                                       f"{report['random_return']:.1f}" + (f" -> {report['path']}"
-                                                                           if report["path"] else ""))
-            self.reports.append(report)
-            self._done_pub.publish(common.json_msg(report))
-            if self.task_run is run:
-                self.state = self.DONE
-                enough = self._params.max_tasks and len(self.reports) >= self._params.max_tasks
-                if enough:
-                    self._all_done(f"{len(self.reports)} task(s) collected (max_tasks)")
-                elif self._params.request_next_task:
-                    self._want_next = True
         if self._want_next and self._next_future is None:
             if self._next_task.service_is_ready():
                 self._want_next = False
@@ -404,9 +431,9 @@ class CollectorNode(Node):
         self._diag_pub.publish(common.diagnostic_status(self, self.state, values, level))
 
     def destroy_node(self) -> None:
-        worker = getattr(self, "_worker", None)
-        if worker is not None and worker.is_alive():
-            worker.join(timeout=60.0)
+        for run in getattr(self, "_finishing", []):
+            for evaluation in run.evaluations:
+                evaluation.close()
         super().destroy_node()
 
 
