@@ -122,12 +122,16 @@ def test_collector_learns_the_simulator_stream_and_matches_in_process(rclpy_cont
 
 
 class FakeSimulator(Node):
-    def __init__(self, context):
+    def __init__(self, context, listen: bool = True):
         super().__init__("fake_simulator", context=context)
         self.actions: list[np.ndarray] = []
         self.task_pub = self.create_publisher(String, common.TASK_TOPIC, common.LATCHED_QOS)
         self.obs_pub = self.create_publisher(Float64MultiArray, common.OBS_TOPIC, common.OBSERVATION_QOS)
         self.tr_pub = self.create_publisher(Float64MultiArray, common.TRANSITION_TOPIC, common.STREAM_QOS)
+        if listen:
+            self.listen()
+
+    def listen(self) -> None:
         self.create_subscription(Float64MultiArray, common.ACTION_TOPIC,
                                  lambda m: self.actions.append(np.array(m.data)), common.CONTROL_QOS)
 
@@ -164,6 +168,27 @@ def test_bad_input_is_counted_and_the_node_keeps_acting(rclpy_context):
         fake.tr_pub.publish(common.transition_msg(layout, vector))
         _spin_until(executor, lambda: len(fake.actions) == 2, 5.0, "the held observation to be answered")
         assert collector.task_run.loop.steps == 1 and collector.task_run.foreign == 0
+    finally:
+        executor.shutdown()
+        collector.destroy_node()
+        fake.destroy_node()
+
+
+def test_an_action_waits_until_the_action_topic_is_matched(rclpy_context):
+    collector = _collector(rclpy_context)
+    fake = FakeSimulator(rclpy_context, listen=False)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(collector)
+    executor.add_node(fake)
+    try:
+        fake.task_pub.publish(common.task_msg(reference_tasks("halfcheetah_vel", 1)[0]))
+        _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
+        _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0, 5.0, "the observation reader")
+        fake.obs_pub.publish(common.array_msg(np.zeros(17)))
+        _spin_until(executor, lambda: collector._unsent_action is not None, 5.0, "the action to be held")
+        fake.listen()  # the simulator's action subscription appears late
+        _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "the held action to be sent once matched")
+        np.testing.assert_array_equal(fake.actions[0], collector.task_run.awaiting)
     finally:
         executor.shutdown()
         collector.destroy_node()

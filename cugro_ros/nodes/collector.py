@@ -153,6 +153,7 @@ class CollectorNode(Node):
         self.finished = False                      # exit_when_done: main() stops spinning
         self._early_obs: np.ndarray | None = None  # an observation that came before the first task spec
         self._finishing: list[TaskRun] = []  # finished tasks whose evaluation is under way
+        self._unsent_action: np.ndarray | None = None  # an action waiting for `action` to be matched
         self._want_next = False
         self._next_future = None
         self._counts = {"bad_tasks": 0, "bad_observations": 0, "bad_transitions": 0, "ignored_transitions": 0,
@@ -236,6 +237,7 @@ class CollectorNode(Node):
             self.get_logger().warn(f"task switched to {spec.describe()} after {self.task_run.loop.steps} of "
                                    f"{self.task_run.config.steps} steps of {self.task_run.spec.describe()}: abandoned")
         first = self.task_run is None
+        self._unsent_action = None
         config = self._config
         loop = build_loop_for(spec, config, self._params.seed)
         label = f"{spec.describe()} {loop.agent.kind}"
@@ -276,6 +278,11 @@ class CollectorNode(Node):
         run = self.task_run
         action = run.loop.act(obs)
         run.awaiting = action
+        if self._action_pub.get_subscription_count() == 0:
+            # Not matched with the simulator's `action` subscription yet: published now, the action
+            # would be lost (volatile) and lockstep would wait forever. `_on_poll` sends it once matched.
+            self._unsent_action = action
+            return
         self._action_pub.publish(common.array_msg(action))
 
     def _on_transition(self, msg: Float64MultiArray) -> None:
@@ -384,6 +391,10 @@ class CollectorNode(Node):
                 self._want_next = True
 
     def _on_poll(self) -> None:
+        if self._unsent_action is not None and self._action_pub.get_subscription_count() > 0:
+            action, self._unsent_action = self._unsent_action, None
+            if self.state == self.COLLECTING and self.task_run.awaiting is action:
+                self._action_pub.publish(common.array_msg(action))
         if self._want_next and self._next_future is None:
             if self._next_task.service_is_ready():
                 self._want_next = False
