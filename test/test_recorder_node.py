@@ -386,3 +386,21 @@ def test_simulator_to_recorder_end_to_end(rclpy_context, tmp_path: Path):
         np.testing.assert_array_equal(ds.step, f["step"].astype(np.int64))
         np.testing.assert_array_equal(f["seq"], np.arange(n))  # the simulator restarts seq per task
         at += n
+
+
+def test_context_shutdown_finishes_the_open_file(tmp_path: Path):
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    h = Harness(context, tmp_path)
+    spec = reference_tasks("hopper_vel", 1, horizon=30)[0]
+    sim, vectors = rollout(spec, 30, seed=2)
+    h.spin_until(lambda: h.source.tr_pub.get_subscription_count() > 0, what="recorder subscription")
+    h.publish_task(spec)
+    h.spin_until(lambda: h.recorder.recording.current is not None, what="file opened")
+    h.publish(sim.layout, vectors, burst=10)
+    h.spin_until(lambda: h.recorder.stats()["written"] == 30, what="30 written")
+    h.source.destroy_node()  # (its latched task publisher must not outlive the test)
+    context.try_shutdown()  # no recorder.destroy_node(): the on_shutdown hook finishes the file
+    assert len(read_dataset(tmp_path / "t0.mcap")) == 30

@@ -156,6 +156,7 @@ class RecorderNode(Node):
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self._writer = threading.Thread(target=self._writer_loop, name="recorder-writer", daemon=True)
         self._writer.start()
+        self.context.on_shutdown(self.finish)  # a context shut down under us still finishes the file
         self.get_logger().info(f"recording {self._topics['task_topic']} and {self._topics['transition_topic']} "
                                f"into {os.path.abspath(p.output_dir)}")
 
