@@ -45,9 +45,9 @@ def _agent(kind, seed=0, **overrides):
 def test_critic_loss_drops_on_a_fixed_batch(kind):
     agent = _agent(kind, critic_lr=1e-3)
     batch = _filled_buffer().sample(64, np.random.default_rng(1))
-    losses = [agent.update(batch)["qf_loss"] for _ in range(200)]
+    losses = [agent.update(batch)["qf_loss"] for _ in range(100)]
     assert np.all(np.isfinite(losses))
-    assert np.mean(losses[-10:]) < 0.3 * np.mean(losses[:3])
+    assert np.mean(losses[-10:]) < 0.25 * np.mean(losses[:3])  # measured: about 0.1
 
 
 @pytest.mark.parametrize("kind", ["sac", "td3"])
