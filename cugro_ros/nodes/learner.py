@@ -229,6 +229,8 @@ class Worker:
         return self.proc.poll() is None
 
     def stop(self, timeout_s: float = 10.0) -> None:
+        if not self.ready and self.alive:
+            self.proc.terminate()     # still importing torch: nothing to lose
         try:
             self.proc.stdin.close()   # EOF: the worker stops its job at the next progress point and exits
         except OSError:
@@ -478,18 +480,14 @@ class LearnerNode(Node):
                                    f"({', '.join(s.describe() for s in specs)}); one request is one task")
             return False
         spec, files = specs[0].to_dict(), [str(p) for p in resolved]
-        for entry in self.learned:
-            if entry["spec"] == spec:
-                if not quiet_duplicate and files != entry.get("paths"):
+        for entry in self.learned + self.pending:
+            if entry["spec"] == spec:   # one task is learned once: a repeat or another file of it is not
+                if not quiet_duplicate:
                     self.counts["duplicates"] += 1
-                    self.get_logger().info(f"{specs[0].describe()} was learned already (task {entry['position']}, "
-                                           f"{entry['checkpoint']}): {files} not learned again")
-                return False
-        for entry in self.pending:
-            if entry["spec"] == spec:
-                if not quiet_duplicate and files != entry["paths"]:
-                    self.counts["duplicates"] += 1
-                    self.get_logger().info(f"{specs[0].describe()} is queued already: {files} ignored")
+                    if files != entry.get("paths"):
+                        where = (f"was learned already (task {entry['position']}, {entry['checkpoint']})"
+                                 if "checkpoint" in entry else "is queued already")
+                        self.get_logger().info(f"{specs[0].describe()} {where}: {files} not learned again")
                 return False
         self.pending.append({"paths": files, "spec": spec, "source": source})
         self._save_ledger()

@@ -1,0 +1,165 @@
+"""`cugro pipeline` at the `test` profile: every node a separate process from the colcon install, over
+Fast DDS on loopback. One dataset and one checkpoint per task, the policy node serving the newest
+checkpoint after each switch, a score matrix of the right shape with finite values, closed-loop
+scores over topics that agree with in-process `cugro evaluate` of the same checkpoints (and equal an
+in-process replay of the same decisions), and Ctrl-C stopping every node with the files kept."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from cugro_ros.core.cugro.learner import dataset_fingerprint
+from cugro_ros.core.data import read_dataset
+from cugro_ros.core.pipeline import load_profile
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PROFILE = ROOT / "config" / "pipeline_test.yaml"
+pytestmark = pytest.mark.skipif(not (ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros" / "learner").exists(),
+                                reason="run scripts/setup.sh (colcon build) first")
+
+
+def _command(out: pathlib.Path) -> list[str]:
+    return [sys.executable, "-m", "cugro_ros.cli", "pipeline", "--config", str(PROFILE), "--out", str(out)]
+
+
+def _env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")   # the domain id comes from conftest
+
+
+def _processes_mentioning(text: str) -> list[str]:
+    found = []
+    for proc in pathlib.Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            except OSError:
+                continue
+            if text in cmdline:
+                found.append(f"{proc.name}: {cmdline[:160]}")
+    return found
+
+
+@pytest.fixture(scope="module")
+def pipeline_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pipeline") / "run"
+    start = time.monotonic()
+    result = subprocess.run(_command(out), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=400)
+    return out, result, time.monotonic() - start
+
+
+def test_end_to_end_one_dataset_and_checkpoint_per_task_newest_served_matrix_filled(pipeline_run):
+    out, result, wall = pipeline_run
+    assert result.returncode == 0, f"{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
+    num_tasks = load_profile(PROFILE).params("simulator")["num_tasks"]
+    # One finished dataset per task, recorded by the recorder node (its returns from the collector's report).
+    files = sorted((out / "datasets").glob("*.mcap"))
+    assert len(files) == num_tasks
+    datasets = [read_dataset(f) for f in files]
+    assert [d.spec.index for d in datasets] == list(range(num_tasks))
+    assert all(len(d) == 240 and math.isfinite(d.behavior_return) and math.isfinite(d.random_return)
+               for d in datasets)
+    # One complete checkpoint per task, each learned from exactly that file.
+    ckpts = sorted(p.name for p in (out / "checkpoints").iterdir() if p.name.startswith("task_"))
+    assert ckpts == [f"task_{k:02d}" for k in range(num_tasks)]
+    manifest = json.loads((out / "checkpoints" / ckpts[-1] / "manifest.json").read_text())
+    assert [t["fingerprint"] for t in manifest["tasks"]] == [dataset_fingerprint(d) for d in datasets]
+    doc = json.loads((out / "results.json").read_text())
+    pipe, method = doc["pipeline"], doc["methods"]["cugro"]
+    assert pipe["complete"] and pipe["transport"].startswith("ros2")
+    # The policy node loaded each checkpoint as it was announced, in order, and served row i with checkpoint i.
+    paths = [str(out / "checkpoints" / c) for c in ckpts]
+    assert [s["checkpoint"] for s in pipe["policy_switches"]] == paths
+    assert all(s["source"] == "announcement" for s in pipe["policy_switches"])
+    for i in range(num_tasks):
+        row = method["closed_loop"][str(i)]
+        assert row["checkpoint"] == row["policy_checkpoint"] == paths[i]
+    # The matrix: row i holds tasks 0..i, finite; nothing above the diagonal.
+    for key in ("returns", "scores"):
+        m = method[key]
+        assert len(m) == num_tasks and all(len(r) == num_tasks for r in m)
+        for i in range(num_tasks):
+            assert all(v is not None and math.isfinite(v) for v in m[i][:i + 1]), (key, m)
+            assert all(v is None for v in m[i][i + 1:]), (key, m)
+    assert math.isfinite(method["final_average"])
+    assert (out / "scores_cugro.png").stat().st_size > 0 and (out / "final_scores.png").stat().st_size > 0
+    assert result.stdout.count("after \\ on") == num_tasks            # the matrix printed as it grew
+    for log in (out / "logs").glob("*.log"):
+        assert "Traceback" not in log.read_text(), log
+    assert not _processes_mentioning(str(out)), "nodes left running"
+    print(f"pipeline wall time at the test profile: {wall:.1f} s")
+
+
+def test_closed_loop_scores_agree_with_in_process_evaluation(pipeline_run, tmp_path):
+    """Same checkpoints, same episode seeds: `cugro evaluate` (batched, in process) agrees within noise, and
+    an in-process replay of the node's decisions (sequential, same acting seeds) gives the same returns."""
+    import torch
+
+    from cugro_ros.cli import main as cugro
+    from cugro_ros.core.cugro.policy import CuGROPolicy
+    from cugro_ros.core.simulation import TaskSimulator
+
+    torch.set_num_threads(1)
+    out, result, _ = pipeline_run
+    assert result.returncode == 0
+    doc = json.loads((out / "results.json").read_text())
+    episodes, seed = doc["evaluation"]["episodes"], doc["evaluation"]["seed"]
+    policy_seed = load_profile(PROFILE).params("policy")["seed"]
+    closed = doc["methods"]["cugro"]["episode_returns"]
+    for i, ckpt in enumerate(doc["methods"]["cugro"]["checkpoints"]):
+        assert cugro(["evaluate", ckpt, "--episodes", str(episodes), "--seed", str(seed),
+                      "--json", str(tmp_path / f"eval{i}.json")]) == 0
+        inproc = json.loads((tmp_path / f"eval{i}.json").read_text())["episode_returns"]
+        policy = CuGROPolicy.from_checkpoint(ckpt)
+        for k in range(i + 1):
+            topics, local = np.array(closed[str(i)][k]), np.array(inproc[k])
+            noise = math.sqrt((topics.var(ddof=1) + local.var(ddof=1)) / episodes)
+            assert abs(topics.mean() - local.mean()) <= 4 * noise + 1e-6, (i, k, topics, local)
+            # The node reseeds at each task message and acts on one observation at a time: replay that.
+            policy.reseed(policy_seed + 7919 * k)
+            sim = TaskSimulator(policy.tasks[k], seed=seed)
+            replayed = []
+            while len(replayed) < episodes:
+                t = sim.step(policy.act(sim.obs, k))
+                if t.done:
+                    replayed.append(t.episode_return)
+            np.testing.assert_allclose(topics, replayed, rtol=1e-9, atol=1e-9)
+
+
+def test_ctrl_c_stops_every_node_and_keeps_the_finished_files(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_command(out), cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 240
+        for line in proc.stdout:       # interrupt once the first dataset is finished and announced
+            lines.append(line)
+            if "dataset of task 0" in line or time.monotonic() > deadline:
+                break
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = "".join(lines) + rest
+    assert proc.returncode == 130, text[-3000:]
+    assert "stopping (finished datasets and checkpoints are kept)" in text
+    files = sorted((out / "datasets").glob("*.mcap"))
+    assert files, text[-2000:]
+    for f in files:                    # every file is finished: the recorder stopped cleanly
+        assert len(read_dataset(f)) > 0
+    for ckpt in (out / "checkpoints").glob("task_[0-9][0-9]"):
+        assert (ckpt / "manifest.json").is_file()
+    assert not _processes_mentioning(str(out)), "nodes left running after Ctrl-C"
+    for log in (out / "logs").glob("*.log"):
+        assert "Traceback" not in log.read_text(), log
