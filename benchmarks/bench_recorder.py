@@ -34,7 +34,7 @@ from cugro_ros.ros_env import isolate_ros_env  # noqa: E402
 
 # Before anything imports rclpy. The orchestrator claims a fresh domain; the generator (this
 # script again) and the recorder inherit it.
-isolate_ros_env(keep_domain="--generate" in sys.argv)
+isolate_ros_env(keep_domain="--generate" in sys.argv or "--sink" in sys.argv)
 
 
 def generate(rate: float, duration: float, index: int, depth: int) -> int:
@@ -91,6 +91,54 @@ def generate(rate: float, duration: float, index: int, depth: int) -> int:
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
+
+
+def sink(queue_depth: int, timeout: float) -> int:
+    """Baseline process: a bare raw subscriber (EventsExecutor, the recorder's QoS) that only keeps
+    the bytes; it stops 3 s after the stream ends and prints how many distinct seq numbers came."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+
+    from cugro_ros.core.transition import TransitionLayout
+    from cugro_ros.nodes import common
+
+    rclpy.init()
+    node = rclpy.create_node("baseline_sink")
+    got: list[bytes] = []
+    qos = QoSProfile(depth=queue_depth, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    node.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC, got.append, qos, raw=True)
+    executor = EventsExecutor()
+    executor.add_node(node)
+    deadline, last_n, last_change = time.monotonic() + timeout, 0, time.monotonic()
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+        if len(got) != last_n:
+            last_n, last_change = len(got), time.monotonic()
+        elif last_n and time.monotonic() - last_change > 3.0:
+            break
+    layout = TransitionLayout(17, 6)
+    at = -8 * layout.width + 8 * layout.offsets["seq"]
+    seq = {int(struct.unpack_from("<d", b, len(b) + at)[0]) for b in got}
+    print(json.dumps({"received": len(got), "unique": len(seq)}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def run_baseline(rate: float, duration: float, index: int, queue_depth: int, pub_depth: int) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, __file__, "--sink", "--queue-depth", str(queue_depth), "--duration",
+                             str(duration)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    command = [sys.executable, __file__, "--generate", "--rates", str(rate), "--duration", str(duration),
+               "--index", str(index), "--publisher-depth", str(pub_depth)]
+    gen = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=duration * 4 + 120)
+    out, _ = proc.communicate(timeout=duration * 4 + 120)
+    sent = json.loads([x for x in gen.stdout.splitlines() if x.startswith("{")][-1])
+    got = json.loads([x for x in out.splitlines() if x.startswith("{")][-1])
+    return {"sent": sent["sent"], "published_rate": sent["rate"], "missing": sent["sent"] - got["unique"]}
 
 
 def run_rate(rate: float, duration: float, index: int, out_dir: Path, queue_depth: int, pub_depth: int) -> dict:
@@ -153,12 +201,17 @@ def main() -> int:
     parser.add_argument("--publisher-depth", type=int, default=0, help="KEEP_LAST depth of the generator's "
                         "publisher (0: the simulator's STREAM_QOS, depth 1000)")
     parser.add_argument("--all", action="store_true", help="go on after the first rate with loss")
+    parser.add_argument("--baseline", action="store_true", help="also run each rate into a bare raw subscriber "
+                        "(the transport's own limit on this machine, same QoS)")
     parser.add_argument("--generate", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--sink", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--index", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
     if args.generate:
         return generate(rates[0], args.duration, args.index, args.publisher_depth)
+    if args.sink:
+        return sink(args.queue_depth, args.duration * 4 + 60)
     out_dir = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
     pub_depth = args.publisher_depth or "1000 (STREAM_QOS)"
     print(f"recorder benchmark: {args.duration:g} s per rate, recorder queue_depth {args.queue_depth}, publisher "
@@ -176,6 +229,10 @@ def main() -> int:
               f"{r['recorded']:,}, missing {r['missing']:,}, duplicates {r['duplicates']}, shutdown drain "
               f"{r['shutdown_drain_s']:.1f} s, {r['file_bytes'] / max(r['recorded'], 1):.0f} bytes/transition"
               f" -> {'ZERO LOSS' if ok else 'LOSS'}", flush=True)
+        if args.baseline:
+            b = run_baseline(rate, args.duration, i, args.queue_depth, args.publisher_depth)
+            print(f"  baseline {rate:8,.0f}/s: bare raw subscriber, published {b['sent']:,} at "
+                  f"{b['published_rate']:,.0f}/s, missing {b['missing']:,}", flush=True)
         if ok:
             best = r
         elif not args.all:

@@ -255,7 +255,7 @@ class RecorderNode(Node):
             if not q:
                 if self._stop.is_set():
                     break
-                rec.tick()
+                self._guarded(rec.tick)
                 time.sleep(0.002)
                 continue
             payloads: list[bytes] = []
@@ -267,17 +267,28 @@ class RecorderNode(Node):
                     times.append(stamp)
                     continue
                 if payloads:
-                    rec.on_transitions(payloads, times)
+                    self._guarded(rec.on_transitions, payloads, times)
                     payloads, times = [], []
                 if kind == _TASK:
-                    rec.on_task(data, stamp)
+                    self._guarded(rec.on_task, data, stamp)
                 else:
                     spec, (behavior, random) = data
-                    rec.on_returns(spec, behavior, random)
+                    self._guarded(rec.on_returns, spec, behavior, random)
             if payloads:
-                rec.on_transitions(payloads, times)
-            rec.tick()
-        rec.close()
+                self._guarded(rec.on_transitions, payloads, times)
+            self._guarded(rec.tick)
+        self._guarded(rec.close)
+
+    def _guarded(self, fn, *args) -> None:
+        """Run one step of the writer; an unexpected error is logged and counted, the thread goes on."""
+        try:
+            fn(*args)
+        except Exception as exc:  # a bug or an unforeseen I/O failure must not silently stop recording
+            s = self.recording.stats
+            s.last_error = f"{type(exc).__name__}: {exc}"
+            if fn == self.recording.on_transitions:
+                s.dropped_write_error += len(args[0])
+            self.get_logger().error(f"recorder writer: {s.last_error}")
 
     def _endpoint_info(self, topic: str) -> tuple[list[dict[str, Any]], str | None]:
         """Offered QoS profiles and type hash of the topic's publishers (from the ROS graph)."""
