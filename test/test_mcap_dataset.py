@@ -112,6 +112,10 @@ def test_rosbags_anyreader_decodes_the_same_values(tmp_path: Path, hopper_ds: Da
     with AnyReader([path]) as reader:
         topics = {c.topic: c.msgtype for c in reader.connections}
         assert topics == {"/task": "std_msgs/msg/String", "/transition": "std_msgs/msg/Float64MultiArray"}
+        # rosbags parses the channels' offered_qos_profiles as rosbag2 writes them
+        qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
+        assert (qos["/task"].durability.name, qos["/task"].depth) == ("TRANSIENT_LOCAL", 1)
+        assert (qos["/transition"].reliability.name, qos["/transition"].depth) == ("RELIABLE", 1000)
         for conn, _, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == "/transition":
