@@ -121,8 +121,10 @@ class ProgressLog:
     def bar(self, total: int, desc: str):
         from tqdm import tqdm
 
+        # On a terminal the bar redraws every second; into a log file it writes a line every 30 s.
+        tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         return tqdm(total=total, desc=desc, disable=not self.enabled, file=self.stream, dynamic_ncols=True,
-                    leave=False, mininterval=1.0)
+                    leave=False, mininterval=1.0 if tty else 30.0)
 
     def info(self, message: str) -> None:
         if self.enabled:
