@@ -50,6 +50,10 @@ from cugro_ros.core.tasks import TaskSpec, TaskSpecError, reference_tasks
 from cugro_ros.nodes import common
 
 _TASK, _TRANSITION, _RETURNS = 0, 1, 2
+WRITER_BATCH = 500        # the writer thread wakes for this many queued messages...
+WRITER_PERIOD_S = 0.02    # ...or after this long
+WRITER_MAX_BATCH = 20000  # and takes at most this many per step
+GIL_SWITCH_INTERVAL_S = 0.001  # the executor thread waits at most this long for the writer to yield
 
 
 class ConfigError(ValueError):
@@ -251,16 +255,22 @@ class RecorderNode(Node):
 
     def _writer_loop(self) -> None:
         q, rec = self._queue, self.recording
+        last = time.monotonic()
         while True:
+            # Work in batches of at least WRITER_BATCH messages (or every WRITER_PERIOD_S): per-call
+            # costs are paid once per batch, and the executor thread gets the GIL in between.
+            if len(q) < WRITER_BATCH and time.monotonic() - last < WRITER_PERIOD_S and not self._stop.is_set():
+                time.sleep(0.002)
+                continue
+            last = time.monotonic()
             if not q:
                 if self._stop.is_set():
                     break
                 self._guarded(rec.tick)
-                time.sleep(0.002)
                 continue
             payloads: list[bytes] = []
             times: list[int] = []
-            for _ in range(len(q)):
+            for _ in range(min(len(q), WRITER_MAX_BATCH)):
                 kind, data, stamp = q.popleft()
                 if kind == _TRANSITION:
                     payloads.append(data)
@@ -366,6 +376,7 @@ def main(args: list[str] | None = None) -> int:
     """Init, spin until SIGINT/SIGTERM, finish the open file, exit 0 (2 on a bad parameter)."""
     # Our own handlers: the open file is finished and announced before the context goes down.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # (default 5 ms) keeps the callbacks timely
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -140,6 +140,7 @@ class DatasetWriter:
             **(task_metadata or {}),
         })
         self.cdr: cdr_mod.TransitionCdr | None = None
+        self._columns: tuple | None = None  # (cdr, seq column, episode column), cached per layout
         self.count = 0
         self.rejected = 0
         self.task_messages = 0
@@ -179,7 +180,7 @@ class DatasetWriter:
         size = self.cdr.size
         log_times = np.asarray(log_times, dtype=np.uint64)
         publish_times = log_times if publish_times is None else np.asarray(publish_times, dtype=np.uint64)
-        keep = np.fromiter((len(p) == size for p in payloads), dtype=bool, count=len(payloads))
+        keep = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads)) == size
         if not keep.all():
             self.last_error = f"transition of {len(payloads[int(np.flatnonzero(~keep)[0])])} bytes, " \
                               f"this task's transitions are {size}"
@@ -209,10 +210,13 @@ class DatasetWriter:
     def _write_checked(self, rows: np.ndarray, log_times: np.ndarray, publish_times: np.ndarray | None) -> None:
         if len(rows) == 0:
             return
-        layout = self.cdr.layout
+        if self._columns is None or self._columns[0] is not self.cdr:
+            o = self.cdr.layout.offsets
+            self._columns = (self.cdr, o["seq"], o["episode"])
+        _, seq_col, episode_col = self._columns
         start = self.cdr.header_size
-        values = np.ascontiguousarray(rows[:, start:start + 8 * (layout.offsets["episode"] + 1)]).view("<f8")
-        seq = values[:, layout.offsets["seq"]].astype(np.int64)
+        values = np.ascontiguousarray(rows[:, start:start + 8 * (max(seq_col, episode_col) + 1)]).view("<f8")
+        seq = values[:, seq_col].astype(np.int64)
         prev = np.concatenate([[self.last_seq if self.last_seq is not None else seq[0] - 1], seq[:-1]])
         step = seq - prev
         self.seq_gaps += int(np.sum(step[step > 1] - 1))
@@ -220,7 +224,12 @@ class DatasetWriter:
         if self.first_seq is None:
             self.first_seq = int(seq[0])
         self.last_seq = int(seq[-1])
-        self.episodes.update(np.unique(values[:, layout.offsets["episode"]]).astype(np.int64).tolist())
+        episodes = values[:, episode_col]
+        lo, hi = episodes.min(), episodes.max()
+        if lo == hi:  # the usual batch: one episode
+            self.episodes.add(int(lo))
+        else:
+            self.episodes.update(np.unique(episodes).astype(np.int64).tolist())
         sequences = (self.count + np.arange(len(rows))).astype(np.uint32)
         self.mcap.add_messages(self._transition_channel, log_times, rows, publish_times, sequences)
         self.count += len(rows)
