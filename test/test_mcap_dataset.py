@@ -115,7 +115,7 @@ def test_rosbags_anyreader_decodes_the_same_values(tmp_path: Path, hopper_ds: Da
         # rosbags parses the channels' offered_qos_profiles as rosbag2 writes them
         qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
         assert (qos["/task"].durability.name, qos["/task"].depth) == ("TRANSIENT_LOCAL", 1)
-        assert (qos["/transition"].reliability.name, qos["/transition"].depth) == ("RELIABLE", 1000)
+        assert (qos["/transition"].reliability.name, qos["/transition"].depth) == ("RELIABLE", 10000)
         for conn, _, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == "/transition":

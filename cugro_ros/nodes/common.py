@@ -32,9 +32,11 @@ LATCHED_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
     history=HistoryPolicy.KEEP_LAST,
 )
-# The dataset stream: nothing may be dropped, a deep queue absorbs bursts.
+# The dataset stream: nothing may be dropped. A reliable KEEP_LAST writer overwrites its oldest
+# unacknowledged sample when a reader stalls; at depth 1000 a 0.1 s stall of the recorder lost
+# messages at 20k/s, at 10000 none up to 25k/s (benchmarks/bench_recorder.py).
 STREAM_QOS = QoSProfile(
-    depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+    depth=10000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
 )
 # Control loop (observation/action): reliable so lockstep never stalls on a lost message.

@@ -47,7 +47,7 @@ DEFAULT_CHUNK_TRANSITIONS = 1000
 # QoS profiles as plain dicts (the core has no rclpy); the nodes' profiles in nodes/common.py.
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}   # RMW_DURATION_INFINITE as rosbag2 writes it
 TASK_QOS = {"history": "keep_last", "depth": 1, "reliability": "reliable", "durability": "transient_local"}
-STREAM_QOS = {"history": "keep_last", "depth": 1000, "reliability": "reliable", "durability": "volatile"}
+STREAM_QOS = {"history": "keep_last", "depth": 10000, "reliability": "reliable", "durability": "volatile"}
 
 
 def qos_yaml(profiles: list[dict[str, Any]]) -> str:
