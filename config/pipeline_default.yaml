@@ -42,7 +42,7 @@ learner:
   ros__parameters:
     method: cugro
     config: cpu                 # config/learner_cpu.yaml, with a smaller step budget:
-    config_overrides: ["behavior.steps=4000", "state.steps=3000", "critic.steps=3000", "evaluation.episodes=5"]
+    config_overrides: ["behavior.steps=2500", "state.steps=2000", "critic.steps=2000", "evaluation.episodes=5"]
     checkpoint_dir: runs/continual/checkpoints
     dataset_roots: [runs/continual/datasets]
     sequence_length: 3          # the last task skips the state model (learner_cpu: train_on_final_task false)

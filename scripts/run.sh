@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
-# The main job (for now): a short 3-task HalfCheetah-Vel sequence, simulated by the `simulator`
-# node and collected by the `collector` node (a TD3 agent trained from scratch per task, in
-# lockstep over ROS 2 topics) into one MCAP dataset per task under runs/<time>/datasets/.
-# Set-up (venv, pinned dependencies, colcon build) comes first; a few minutes in all.
-# Extra arguments go to `cugro collect` (e.g. --profile cpu, --tasks 5, --transport inprocess).
+# The main job: the continual pipeline end to end (docs/pipeline.md). Three HalfCheetah-Vel tasks;
+# for each, a TD3 agent learns from scratch while it collects data through the `simulator` node, the
+# `recorder` writes the stream to an MCAP dataset, the `learner` learns CuGRO at the task switch, the
+# `policy` node hot-reloads the checkpoint, and closed-loop episodes run over topics on every task
+# seen so far. The score matrix is printed as it grows; runs/pipeline/default/<time>/ gets the
+# datasets, checkpoints, node logs, results.json and PNG plots. Ctrl-C stops every node cleanly.
+# Set-up (venv, pinned dependencies, colcon build) comes first. Extra arguments go to
+# `cugro pipeline`, e.g. --config config/pipeline_quick.yaml (a few minutes) or --out DIR.
 set -euo pipefail
 # shellcheck disable=SC1091
 . "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 cd "$CUGRO_ROOT"
-out="runs/$(date +%Y%m%d-%H%M%S)/datasets"
-# `cugro collect --transport ros` keeps DDS on loopback and claims a ROS_DOMAIN_ID of its own
-# (cugro_ros.ros_env.isolate_ros_env; an exported ROS_DOMAIN_ID is kept) for both nodes.
-exec python -m cugro_ros.cli collect --family halfcheetah_vel --tasks 3 --profile demo --transport ros \
-  --out "$out" "$@"
+# Discovery stays on loopback; `cugro pipeline` also claims a ROS_DOMAIN_ID of its own (an exported
+# one is kept) before it starts any node (cugro_ros.ros_env.isolate_ros_env).
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+exec python -m cugro_ros.cli pipeline --config config/pipeline_default.yaml "$@"

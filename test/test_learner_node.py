@@ -183,6 +183,8 @@ def test_training_runs_off_the_executor_reports_progress_and_can_be_cancelled(no
     window = [p for t, p in probe.progress[seen:] if p.get("state") == "learning"]
     assert len(window) >= 1.5, f"{len(window)} progress messages in 1.5 s"
     assert max(latencies) < 0.5, f"service latency during training {latencies}"
+    print(f"while training: get_parameters round trips {[round(x * 1e3, 1) for x in latencies]} ms, "
+          f"{len(window)} progress messages in {time.monotonic() - start:.1f} s")
     last = window[-1]
     assert last["phase"] == "behavior" and last["total"] > last["step"] > 0 and last["loss"] is not None
     assert last["eta_s"] is not None and last["task_spec"]["index"] == 1

@@ -225,6 +225,7 @@ class PipelineRun(Node):
         self._last_status = 0.0
         self._last_change = time.monotonic()
         self._progress_token: tuple = ()
+        self._rate_mark = (time.monotonic(), 0, 0)   # (time, collector steps, task) at the last status line
 
         self.create_subscription(String, "/dataset", self._on_dataset, HISTORY_QOS)
         self.create_subscription(String, "/checkpoint", self._on_checkpoint, HISTORY_QOS)
@@ -349,7 +350,11 @@ class PipelineRun(Node):
         collected = len(self.collector_reports)
         if collected < self.num_tasks and c:
             steps, total = int(c.get("steps", 0) or 0), int(c.get("steps_per_task", 0) or 0)
-            rate = float(c.get("steps_per_s", 0) or 0)
+            now, (then, before, task) = time.monotonic(), self._rate_mark
+            # steps/s over the status period (the collector's own figure is a 1 s window)
+            rate = (steps - before) / (now - then) if task == collected and steps >= before and now > then \
+                else float(c.get("steps_per_s", 0) or 0)
+            self._rate_mark = (now, steps, collected)
             eta = f", ETA {_duration((total - steps) / rate)}" if rate > 0 and total > steps else ""
             parts.append(f"collect task {collected}/{self.num_tasks}: {steps}/{total} steps ({rate:.0f}/s{eta})")
         else:

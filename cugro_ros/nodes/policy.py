@@ -45,7 +45,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import SetBool
 
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
@@ -74,11 +74,12 @@ class PolicyParams:
     acting_steps: int = 0
     num_candidates: int = 0
     torch_threads: int = 1
+    publish_decision_time: bool = False
     diagnostics_period_s: float = 1.0
 
 
 FIELDS = tuple(f.name for f in dataclasses.fields(PolicyParams))
-READ_ONLY = ("torch_threads", "diagnostics_period_s")
+READ_ONLY = ("torch_threads", "publish_decision_time", "diagnostics_period_s")
 
 
 def resolve_checkpoint(path: str) -> Path:
@@ -175,6 +176,8 @@ class PolicyNode(Node):
         self._active_pub = self.create_publisher(String, ACTIVE_TOPIC, common.LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._action_msg = Float64MultiArray()
+        self._decision_pub = (self.create_publisher(Float64, "~/decision_time", 100)
+                              if self._params.publish_decision_time else None)
         self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS)
         self.create_subscription(String, common.CHECKPOINT_TOPIC, self._on_checkpoint, ANNOUNCEMENT_QOS)
         self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.OBSERVATION_QOS)
@@ -208,6 +211,8 @@ class PolicyNode(Node):
             "acting_steps": "diffusion solver steps per decision (0: the checkpoint's acting.steps)",
             "num_candidates": "candidate actions per decision (0: the checkpoint's acting.num_candidates)",
             "torch_threads": "torch threads for acting",
+            "publish_decision_time": "also publish each decision's time (ms, std_msgs/Float64) on ~/decision_time, "
+                                     "after its action (for latency measurements)",
             "diagnostics_period_s": "seconds between /diagnostics reports",
         }
         ranges = {"task_index": (-1, 10**6), "seed": (0, 2**31 - 1), "acting_steps": (0, 10**4),
@@ -441,11 +446,14 @@ class PolicyNode(Node):
             return
         action = served.policy.act(obs, self.head, self._params.deterministic)
         self._action_msg.data = array.array("d", np.ascontiguousarray(action, dtype=np.float64).tobytes())
+        decision = time.perf_counter() - start       # observation callback entered -> action ready
         self._action_pub.publish(self._action_msg)
         served.actions += 1
         self.counts["actions"] += 1
-        self._last_decision_s = time.perf_counter() - start
-        self._decision_s.append(self._last_decision_s)
+        self._last_decision_s = decision
+        self._decision_s.append(decision)
+        if self._decision_pub is not None:
+            self._decision_pub.publish(Float64(data=decision * 1e3))
 
     # ---------------------------------------------------------------------------------------
     # Diagnostics
