@@ -10,7 +10,9 @@ simulator does), 2,000 times after a warm-up. For every step the node also repor
 time (observation callback entered -> action ready) on `~/decision_time`, so the transport's share
 (DDS, serialisation, executor wake-ups in both processes) is measured step by step: end to end - the
 node's decision. In the same run, in blocks interleaved with the topic steps (so both see the same
-machine load), it times `CuGROPolicy.act` on the same observations in this process.
+machine load), it times `CuGROPolicy.act` on the same observations in this process, with the
+node's threading (one torch thread and OMP_NUM_THREADS=1: without the variable a decision took
+15-45% longer here, even with torch.set_num_threads(1)).
 
 Without --checkpoint it builds one at the learner config of config/pipeline_default.yaml (the `cpu`
 profile's networks and acting: DPM-Solver++(2M), 10 steps, 32 candidates); timing does not depend on
@@ -20,18 +22,21 @@ adds under 1 ms at p50; end to end p50 <= 12 ms on this machine.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import platform
-import signal
-import subprocess
-import sys
-import tempfile
-import time
-from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("OMP_NUM_THREADS", "1")   # as the policy node runs (before numpy/torch load OpenMP)
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))

@@ -200,6 +200,7 @@ class Worker:
 
     def __init__(self, log):
         env = dict(os.environ, CUGRO_WORKER_PARENT=str(os.getpid()), PYTHONUNBUFFERED="1")
+        env.setdefault("OMP_NUM_THREADS", "1")   # the config's torch_threads sets torch's own pool
         self.proc = subprocess.Popen([sys.executable, "-m", "cugro_ros.core.pipeline_learning"], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, text=True, bufsize=1, env=env)
         self.events: queue.Queue[dict[str, Any]] = queue.Queue()

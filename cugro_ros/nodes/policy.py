@@ -30,6 +30,7 @@ from __future__ import annotations
 import array
 import dataclasses
 import json
+import os
 import sys
 import threading
 import time
@@ -139,6 +140,10 @@ class PolicyNode(Node):
         try:
             self._params = self._declare_parameters()
             check_params(self._params)
+            if "torch" not in sys.modules:
+                # One OpenMP thread unless told otherwise: without OMP_NUM_THREADS a decision took 15-45%
+                # longer on 2 cores (measured), even with torch.set_num_threads(1).
+                os.environ.setdefault("OMP_NUM_THREADS", str(max(1, self._params.torch_threads)))
             import torch
 
             if self._params.torch_threads > 0:
