@@ -97,7 +97,7 @@ def test_cdr_rejects_malformed_messages():
 def test_qos_yaml_round_trip_and_rosbag2_integer_form():
     profiles = parse_qos_yaml(qos_yaml([TASK_QOS, STREAM_QOS]))
     assert [(p["history"], p["depth"], p["reliability"], p["durability"]) for p in profiles] == [
-        ("keep_last", 1, "reliable", "transient_local"), ("keep_last", 1000, "reliable", "volatile")]
+        ("keep_last", 1, "reliable", "transient_local"), ("keep_last", 10000, "reliable", "volatile")]
     assert profiles[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
     old = parse_qos_yaml("- history: 1\n  depth: 5\n  reliability: 2\n  durability: 1\n  liveliness: 1\n")
     assert (old[0]["history"], old[0]["reliability"], old[0]["durability"]) == ("keep_last", "best_effort",
