@@ -316,12 +316,26 @@ class Driver(Node):
         self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_obs, common.OBSERVATION_QOS)
         self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC,
                                  lambda m: self.transitions.append(common.parse_transition(m)[1]), common.STREAM_QOS)
-        self.create_subscription(String, common.TASK_TOPIC, lambda m: self.tasks.append(TaskSpec.from_json(m.data)),
-                                 ANNOUNCE_QOS)
+        self.create_subscription(String, common.TASK_TOPIC, self._on_task, ANNOUNCE_QOS)
+        self._unanswered = False
+
+    def _on_task(self, msg: String) -> None:
+        self.tasks.append(TaskSpec.from_json(msg.data))
+        self._unanswered = False  # the previous task's pending observation is void after a switch
 
     def _on_obs(self, msg: Float64MultiArray) -> None:
-        if self.budget > 0:
+        self._unanswered = True
+        self._act()
+
+    def add_budget(self, n: int) -> None:
+        # The latched observation may have arrived before the budget: answer it now, or lockstep stalls.
+        self.budget += n
+        self._act()
+
+    def _act(self) -> None:
+        if self.budget > 0 and self._unanswered:
             self.budget -= 1
+            self._unanswered = False
             self.action_pub.publish(common.array_msg(self.rng.uniform(-1.0, 1.0, 3)))
 
 
@@ -360,7 +374,7 @@ def test_simulator_to_recorder_end_to_end(rclpy_context, tmp_path: Path):
                 assert future.result().success, future.result().message
             done = sum(steps[:k])
             spin_until(lambda k=k: len(driver.tasks) > k, f"task {k} announced")
-            driver.budget = n
+            driver.add_budget(n)
             spin_until(lambda done=done, n=n: len(driver.transitions) == done + n, f"{n} steps of task {k}")
             spin_until(lambda done=done, n=n: recorder.stats()["written"] == done + n, f"task {k} written")
         recorder.finish()
