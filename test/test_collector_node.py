@@ -87,7 +87,9 @@ def test_collector_learns_the_simulator_stream_and_matches_in_process(rclpy_cont
     try:
         _spin_until(executor, lambda: collector.finished, 30.0, "the collector to finish both tasks")
         _spin_until(executor, lambda: len(listener.done) == 2, 5.0, "two ~/done reports")
-        _spin_until(executor, lambda: any(d["state"] == "done" for d in listener.diagnostics), 5.0,
+        # A report from between the two tasks may also say "done": wait for the one after both.
+        _spin_until(executor, lambda: any(d["state"] == "done" and d["tasks_done"] == "2"
+                                          for d in listener.diagnostics), 5.0,
                     "a diagnostics report of the finished collector")
     finally:
         executor.shutdown()
