@@ -316,7 +316,7 @@ def _diagnostic_values(probe: Node, executor, timeout: float = 10.0) -> dict[str
 def test_stream_mode_learns_what_cugro_replay_publishes(nodes, data_root, tmp_path):
     make, executor = nodes
     learner = make(LearnerNode, config="test", config_overrides=TINY, checkpoint_dir=str(tmp_path / "ckpt"),
-                   dataset_roots=[str(data_root)], mode="stream", stream_idle_timeout_s=0.5, learn_announced=False)
+                   dataset_roots=[str(data_root)], mode="stream", stream_idle_timeout_s=3.0, learn_announced=False)
     probe = make(Probe)
     files = [str(data_root / "task0.mcap"), str(data_root / "task2.mcap")]
     replay = subprocess.Popen([sys.executable, "-m", "cugro_ros.cli", "replay", "--fast", "--linger", "0.5", *files],
