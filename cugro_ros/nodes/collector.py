@@ -33,7 +33,7 @@ import numpy as np
 import rclpy
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -171,44 +171,28 @@ class CollectorNode(Node):
     # Parameters
 
     def _declare_parameters(self) -> CollectorParams:
-        d = CollectorParams()
-
-        def declare(name: str, description: str, *, read_only: bool = False, int_range=None, float_range=None,
-                    constraints: str = "") -> Any:
-            desc = ParameterDescriptor(name=name, description=description, read_only=read_only,
-                                       additional_constraints=constraints)
-            if int_range:
-                desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
-            if float_range:
-                desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
-                                                                to_value=float(float_range[1]), step=0.0)]
-            return self.declare_parameter(name, getattr(d, name), desc).value
-
         later = " (applies from the next task)"
-        return CollectorParams(
-            profile=declare("profile", "collection profile: a name (config/collect_<name>.yaml: test, demo, cpu, "
-                            "paper) or a YAML path" + later),
-            agent=declare("agent", "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac or td3"
-                          + later, constraints="'' | auto | sac | td3"),
-            steps_per_task=declare("steps_per_task", "env steps (= dataset size) per task; 0: the profile's"
-                                   + later, int_range=(0, 10**9)),
-            warmup_steps=declare("warmup_steps", "uniform-random steps before updates start; -1: the profile's"
-                                 + later, int_range=(-1, 10**9)),
-            seed=declare("seed", "base seed: the agent of task k is seeded with seed + 100000 k; give the "
-                         "simulator the same seed to reproduce `cugro collect --seed`" + later,
-                         int_range=(0, 2**31 - 1)),
-            output_dir=declare("output_dir", "directory for one dataset file per task; empty: do not save"),
-            request_next_task=declare("request_next_task", "after a task, call the simulator's next_task service"),
-            next_task_service=declare("next_task_service", "the simulator's std_srvs/Trigger next-task service",
-                                      read_only=True),
-            max_tasks=declare("max_tasks", "stop after this many tasks; 0: until the simulator has no next task",
-                              int_range=(0, 10**6)),
-            exit_when_done=declare("exit_when_done", "exit the node after the last task"),
-            diagnostics_period_s=declare("diagnostics_period_s", "seconds between /diagnostics reports",
-                                         read_only=True, float_range=(0.01, 3600.0)),
-            log_period_s=declare("log_period_s", "seconds between progress log lines (steps/s, return, ETA)",
-                                 float_range=(0.1, 3600.0)),
-        )
+        docs = {
+            "profile": "collection profile: a name (config/collect_<name>.yaml: test, demo, cpu, paper) or a YAML "
+                       "path" + later,
+            "agent": "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac or td3" + later,
+            "steps_per_task": "env steps (= dataset size) per task; 0: the profile's" + later,
+            "warmup_steps": "uniform-random steps before updates start; -1: the profile's" + later,
+            "seed": "base seed: the agent of task k is seeded with seed + 100000 k; give the simulator the same "
+                    "seed to reproduce `cugro collect --seed`" + later,
+            "output_dir": "directory for one dataset file per task; empty: do not save",
+            "request_next_task": "after a task, call the simulator's next_task service",
+            "next_task_service": "the simulator's std_srvs/Trigger next-task service",
+            "max_tasks": "stop after this many tasks; 0: until the simulator has no next task",
+            "exit_when_done": "exit the node after the last task",
+            "diagnostics_period_s": "seconds between /diagnostics reports",
+            "log_period_s": "seconds between progress log lines (steps/s, return, ETA)",
+        }
+        ranges = {"steps_per_task": (0, 10**9), "warmup_steps": (-1, 10**9), "seed": (0, 2**31 - 1),
+                  "max_tasks": (0, 10**6), "diagnostics_period_s": (0.01, 3600.0), "log_period_s": (0.1, 3600.0)}
+        return CollectorParams(**common.declare_parameters(
+            self, CollectorParams(), docs, ranges, read_only=("next_task_service", "diagnostics_period_s"),
+            constraints={"agent": "'' | auto | sac | td3"}))
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in FIELDS}

@@ -1,4 +1,5 @@
-"""What every node shares: topic names, QoS profiles, message <-> array conversion, diagnostics.
+"""What every node shares: topic names, QoS profiles, message <-> array conversion, diagnostics,
+parameter declaration from a dataclass of defaults.
 
 Topic names are relative so that `--ros-args -r __ns:=/robot1` and remapping work. The
 interfaces are documented in docs/interfaces.md.
@@ -6,12 +7,16 @@ interfaces are documented in docs/interfaces.md.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+from collections.abc import Collection, Mapping
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
@@ -96,3 +101,39 @@ def diagnostic_status(node: Node, message: str, values: dict[str, Any], level: i
     array = DiagnosticArray(status=[status])
     array.header.stamp = node.get_clock().now().to_msg()
     return array
+
+
+def declare_parameters(node: Node, defaults: Any, docs: Mapping[str, str],
+                       ranges: Mapping[str, tuple[int, int] | tuple[float, float]] | None = None,
+                       read_only: Collection[str] = (), constraints: Mapping[str, str] | None = None,
+                       ) -> dict[str, Any]:
+    """Declare one parameter per field of the dataclass instance `defaults`, in field order; their values.
+
+    Each gets a ParameterDescriptor with its `docs` description, `read_only`, an integer range (int bounds,
+    step 1) or a floating-point range (float bounds, step 0: any value) from `ranges`, and the
+    `additional_constraints` text from `constraints`. A tuple-typed default is a string array (an empty one
+    is declared by type) and its value comes back as a tuple.
+    """
+    ranges = ranges or {}
+    constraints = constraints or {}
+    values: dict[str, Any] = {}
+    for field in dataclasses.fields(defaults):
+        name = field.name
+        desc = ParameterDescriptor(name=name, description=docs[name], read_only=name in read_only,
+                                   additional_constraints=constraints.get(name, ""))
+        if name in ranges:
+            lo, hi = ranges[name]
+            if isinstance(lo, int):
+                desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+            else:
+                desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                                step=0.0)]
+        default = getattr(defaults, name)
+        if isinstance(default, tuple):
+            value = node.declare_parameter(name, list(default) if default else Parameter.Type.STRING_ARRAY,
+                                           desc).value
+            values[name] = tuple(value or ())
+        else:
+            values[name] = node.declare_parameter(name, default, desc).value
+    return values
+

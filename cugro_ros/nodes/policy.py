@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -222,22 +222,7 @@ class PolicyNode(Node):
         }
         ranges = {"task_index": (-1, 10**6), "seed": (0, 2**31 - 1), "acting_steps": (0, 10**4),
                   "num_candidates": (0, 10**5), "torch_threads": (0, 256), "diagnostics_period_s": (0.01, 3600.0)}
-        values = {}
-        for name in FIELDS:
-            desc = ParameterDescriptor(name=name, description=docs[name], read_only=name in READ_ONLY)
-            if name in ranges:
-                lo, hi = ranges[name]
-                if isinstance(lo, int):
-                    desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
-                else:
-                    desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-            default = getattr(d, name)
-            if isinstance(default, tuple):
-                value = self.declare_parameter(name, list(default) if default else Parameter.Type.STRING_ARRAY,
-                                               desc).value
-                values[name] = tuple(value or ())
-            else:
-                values[name] = self.declare_parameter(name, default, desc).value
+        values = common.declare_parameters(self, d, docs, ranges, read_only=READ_ONLY)
         return PolicyParams(**values)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:

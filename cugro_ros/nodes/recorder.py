@@ -36,7 +36,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -188,18 +188,8 @@ class RecorderNode(Node):
         ranges = {"chunk_transitions": (1, 10**7), "queue_depth": (1, 10**6), "max_pending": (0, 10**8),
                   "flush_period_s": (0.01, 3600.0), "drain_timeout_s": (0.0, 3600.0),
                   "diagnostics_period_s": (0.01, 3600.0)}
-        values = {}
-        for name in FIELDS:
-            desc = ParameterDescriptor(name=name, description=docs[name], read_only=name in READ_ONLY)
-            if name == "compression":
-                desc.additional_constraints = " | ".join(COMPRESSIONS)
-            if name in ranges:
-                lo, hi = ranges[name]
-                if isinstance(lo, int):
-                    desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
-                else:
-                    desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-            values[name] = self.declare_parameter(name, getattr(d, name), desc).value
+        values = common.declare_parameters(self, d, docs, ranges, read_only=READ_ONLY,
+                                           constraints={"compression": " | ".join(COMPRESSIONS)})
         params = RecorderParams(**values)
         check_params(params)
         return params

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -196,48 +196,33 @@ class SimulatorNode(Node):
     # Parameters
 
     def _declare_parameters(self) -> tuple[SimulatorConfig, list[TaskSpec]]:
-        d = SimulatorConfig()
-
-        def declare(name: str, description: str, *, read_only: bool = False, int_range=None, float_range=None,
-                    constraints: str = "") -> Any:
-            desc = ParameterDescriptor(name=name, description=description, read_only=read_only,
-                                       additional_constraints=constraints)
-            if int_range:
-                desc.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
-            if float_range:
-                desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
-                                                                to_value=float(float_range[1]), step=0.0)]
-            return self.declare_parameter(name, getattr(d, name), desc).value
-
-        values = {
-            "mode": declare("mode", "lockstep: one env step per received action; realtime: a timer steps at "
-                            "rate_hz, holding the last action", constraints="lockstep | realtime"),
-            "rate_hz": declare("rate_hz", "realtime mode: env steps per wall-clock second",
-                               float_range=(0.1, 10000.0)),
-            "task_file": declare("task_file", "YAML task sequence (config/tasks_*.yaml); absolute, relative to "
-                                 "the working directory, or a file name in the package's config/; empty: use "
-                                 "family/num_tasks/sample_seed"),
-            "family": declare("family", "task family when task_file is empty",
-                              constraints=" | ".join(sorted(FAMILIES))),
-            "num_tasks": declare("num_tasks", "number of tasks when task_file is empty; 0: the whole reference "
-                                 "list (required >= 1 with sample_seed)", int_range=(0, 10000)),
-            "sample_seed": declare("sample_seed", "-1: the family's reference tasks; >= 0: sample num_tasks "
-                                   "tasks with this seed", int_range=(-1, 2**31 - 1)),
-            "horizon": declare("horizon", "episode length limit for every task; 0: as the task file / family "
-                               f"says ({DEFAULT_HORIZON} by default)", int_range=(0, 10**9)),
-            "task_index": declare("task_index", "the current task in the sequence; setting it switches task",
-                                  int_range=(0, 10**6)),
-            "seed": declare("seed", "episode e of a task is reset with seed + e; setting it restarts the task",
-                            int_range=(0, 2**31 - 1)),
-            "clip_actions": declare("clip_actions", "clip out-of-bounds actions to the bounds instead of "
-                                    "rejecting them (wrong length and NaN/inf are always rejected)"),
-            "switch_settle_s": declare("switch_settle_s", "after a task switch or reset: seconds during which "
-                                       "arriving actions are dropped as stale before the first observation of "
-                                       "the new task is published", float_range=(0.0, 10.0)),
-            "publish_clock": declare("publish_clock", "publish simulated time on /clock"),
-            "diagnostics_period_s": declare("diagnostics_period_s", "seconds between /diagnostics reports",
-                                            read_only=True, float_range=(0.01, 3600.0)),
+        docs = {
+            "mode": "lockstep: one env step per received action; realtime: a timer steps at rate_hz, holding the "
+                    "last action",
+            "rate_hz": "realtime mode: env steps per wall-clock second",
+            "task_file": "YAML task sequence (config/tasks_*.yaml); absolute, relative to the working directory, "
+                         "or a file name in the package's config/; empty: use family/num_tasks/sample_seed",
+            "family": "task family when task_file is empty",
+            "num_tasks": "number of tasks when task_file is empty; 0: the whole reference list (required >= 1 "
+                         "with sample_seed)",
+            "sample_seed": "-1: the family's reference tasks; >= 0: sample num_tasks tasks with this seed",
+            "horizon": "episode length limit for every task; 0: as the task file / family says "
+                       f"({DEFAULT_HORIZON} by default)",
+            "task_index": "the current task in the sequence; setting it switches task",
+            "seed": "episode e of a task is reset with seed + e; setting it restarts the task",
+            "clip_actions": "clip out-of-bounds actions to the bounds instead of rejecting them (wrong length and "
+                            "NaN/inf are always rejected)",
+            "switch_settle_s": "after a task switch or reset: seconds during which arriving actions are dropped as "
+                               "stale before the first observation of the new task is published",
+            "publish_clock": "publish simulated time on /clock",
+            "diagnostics_period_s": "seconds between /diagnostics reports",
         }
+        ranges = {"rate_hz": (0.1, 10000.0), "num_tasks": (0, 10000), "sample_seed": (-1, 2**31 - 1),
+                  "horizon": (0, 10**9), "task_index": (0, 10**6), "seed": (0, 2**31 - 1),
+                  "switch_settle_s": (0.0, 10.0), "diagnostics_period_s": (0.01, 3600.0)}
+        constraints = {"mode": "lockstep | realtime", "family": " | ".join(sorted(FAMILIES))}
+        values = common.declare_parameters(self, SimulatorConfig(), docs, ranges, read_only=("diagnostics_period_s",),
+                                           constraints=constraints)
         if self.get_parameter("use_sim_time").value:
             raise ConfigError("use_sim_time must be false for the simulator: it is the node that publishes /clock")
         cfg = SimulatorConfig(**values)
