@@ -25,14 +25,23 @@ def noise_prediction_loss(
     x0: Tensor,
     cond: Tensor | None,
     generator: torch.Generator | None = None,
+    shard: tuple[int, int] = (0, 1),
 ) -> Tensor:
-    """The scalar DSM loss of `model(x_t, t, cond) -> eps` on the clean batch x0 (N, data_dim)."""
+    """The scalar DSM loss of `model(x_t, t, cond) -> eps` on the clean batch x0 (N, data_dim).
+
+    `shard = (rank, world_size)`: x0 is rows [rank N, (rank + 1) N) of a global batch of world_size N
+    rows (data-parallel training). t and z are drawn for the whole global batch and this shard's rows
+    are kept, so the generator advances as in one process and each row gets the noise it would get there.
+    """
     if x0.ndim != 2:
         raise ValueError(f"noise_prediction_loss expects x0 of shape (N, data_dim), got {tuple(x0.shape)}")
     n = x0.shape[0]
+    rank, world = shard
+    rows = slice(rank * n, (rank + 1) * n)
     # t ~ U(t_eps, 1)
-    t = torch.rand(n, generator=generator, dtype=x0.dtype, device=x0.device) * (1.0 - schedule.t_eps) + schedule.t_eps
-    z = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
+    u = torch.rand(n * world, generator=generator, dtype=x0.dtype, device=x0.device)[rows]
+    t = u * (1.0 - schedule.t_eps) + schedule.t_eps
+    z = torch.randn((n * world, x0.shape[1]), generator=generator, dtype=x0.dtype, device=x0.device)[rows]
     alpha_t, sigma_t = schedule.alpha(t)[:, None], schedule.sigma(t)[:, None]
     x_t = alpha_t * x0 + sigma_t * z                       # x_t = alpha_t x_0 + sigma_t z
     eps = model(x_t, t, cond)

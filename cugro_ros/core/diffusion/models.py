@@ -46,12 +46,14 @@ class BehaviorModel(nn.Module):
         if x.ndim != 2 or x.shape[1] != dim:
             raise ValueError(f"BehaviorModel: {name} must be (N, {dim}), got {tuple(x.shape)}")
 
-    def loss(self, states: Tensor, actions: Tensor, generator: torch.Generator | None = None) -> Tensor:
+    def loss(self, states: Tensor, actions: Tensor, generator: torch.Generator | None = None,
+             shard: tuple[int, int] = (0, 1)) -> Tensor:
+        """DSM loss on this batch; `shard` = (rank, world_size) of a data-parallel global batch (see loss.py)."""
         self._check("states", states, self.state_dim)
         self._check("actions", actions, self.action_dim)
         if states.shape[0] != actions.shape[0]:
             raise ValueError(f"BehaviorModel.loss: {states.shape[0]} states but {actions.shape[0]} actions")
-        return noise_prediction_loss(self.net, self.schedule, actions, states, generator)
+        return noise_prediction_loss(self.net, self.schedule, actions, states, generator, shard)
 
     def sample(self, states: Tensor, steps: int = 15, solver: str | Solver = "dpmpp_2m",
                generator: torch.Generator | None = None, num_per_state: int = 1, clip: bool = True) -> Tensor:
@@ -86,13 +88,15 @@ class StateModel(nn.Module):
                              f"[{int(ids.min())}, {int(ids.max())}] (raise num_task_slots for more tasks)")
         return F.one_hot(ids, self.num_task_slots).to(self.net.out.weight.dtype)
 
-    def loss(self, states: Tensor, task_ids: Tensor, generator: torch.Generator | None = None) -> Tensor:
+    def loss(self, states: Tensor, task_ids: Tensor, generator: torch.Generator | None = None,
+             shard: tuple[int, int] = (0, 1)) -> Tensor:
+        """DSM loss on this batch; `shard` = (rank, world_size) of a data-parallel global batch (see loss.py)."""
         if states.ndim != 2 or states.shape[1] != self.state_dim:
             raise ValueError(f"StateModel: states must be (N, {self.state_dim}), got {tuple(states.shape)}")
         cond = self.task_condition(task_ids)
         if cond.shape[0] != states.shape[0]:
             raise ValueError(f"StateModel.loss: {states.shape[0]} states but {cond.shape[0]} task ids")
-        return noise_prediction_loss(self.net, self.schedule, states, cond, generator)
+        return noise_prediction_loss(self.net, self.schedule, states, cond, generator, shard)
 
     def sample(self, task_id: int, n: int, steps: int = 100, solver: str | Solver = "dpm_solver_3",
                generator: torch.Generator | None = None, clip: bool = True) -> Tensor:

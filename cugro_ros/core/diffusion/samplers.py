@@ -343,6 +343,7 @@ def sample(
     clip: bool = True,
     skip_type: str | None = None,
     t_end: float = 1e-3,
+    noise: Tensor | None = None,
 ) -> Tensor:
     """Draw n samples x ~ p_theta(x | cond), shape (n, data_dim), in the model's normalised space.
 
@@ -350,7 +351,8 @@ def sample(
     path is used, or any callable). `cond` has 1 row (shared by all samples), n rows (one per sample) or
     n / r rows (row i conditions samples i*r .. (i+1)*r - 1). The initial noise x_1 ~ N(0, I) is drawn
     from `generator`; the ODE solve is deterministic after that. With `clip` samples are clamped to
-    [-1, 1], the range of the min-max normalised data.
+    [-1, 1], the range of the min-max normalised data. `noise` (n, data_dim) is x_1 drawn by the caller
+    instead (data-parallel generation: each rank solves its rows of a batch whose noise all ranks drew).
     """
     if n < 1 or data_dim < 1:
         raise ValueError(f"sample needs n >= 1 and data_dim >= 1, got n={n}, data_dim={data_dim}")
@@ -362,7 +364,12 @@ def sample(
     except (AttributeError, StopIteration):
         dtype, device = torch.float32, torch.device("cpu") if cond is None else cond.device
     with torch.no_grad():
-        x = torch.randn(n, data_dim, generator=generator, dtype=dtype, device=device)
+        if noise is None:
+            x = torch.randn(n, data_dim, generator=generator, dtype=dtype, device=device)
+        elif tuple(noise.shape) != (n, data_dim):
+            raise ValueError(f"sample: noise must be ({n}, {data_dim}), got {tuple(noise.shape)}")
+        else:
+            x = noise.to(dtype=dtype, device=device).clone()
         if cond is not None:
             cond = cond.to(dtype=dtype, device=device)
         x = solver_obj.solve(_eps_fn(model, cond, n), x, schedule, steps)
