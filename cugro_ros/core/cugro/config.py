@@ -22,6 +22,9 @@ from pathlib import Path
 from typing import Any
 
 POLICY_FRAMES = ("global", "task")
+BATCH_MODES = ("global", "per_rank")
+LR_SCALINGS = ("none", "linear", "sqrt")
+BACKENDS = ("auto", "gloo", "nccl")
 
 
 class ConfigError(ValueError):
@@ -121,6 +124,23 @@ class EvaluationConfig:
 
 
 @dataclass
+class DistributedConfig:
+    """Data-parallel training under torchrun (docs/scale-out.md); nothing changes in a single process.
+
+    Each `*.batch_size` above is read as the global batch (`batch_mode: global`, split evenly across
+    the ranks: a 2-rank run equals a 1-process run with the same config) or as the batch of each rank
+    (`per_rank`: global batch = batch_size x world size). The learning rate is multiplied by
+    (global batch / batch_size)^p with p = 0 (`none`), 1 (`linear`) or 1/2 (`sqrt`), so it only
+    changes with `per_rank`.
+    """
+
+    batch_mode: str = "global"
+    lr_scaling: str = "none"
+    backend: str = "auto"        # auto: nccl when device is cuda, gloo on cpu
+    timeout_s: float = 1800.0    # a collective waiting longer than this fails (a hung or lost rank)
+
+
+@dataclass
 class CuGROConfig:
     seed: int = 0
     max_tasks: int = 8           # task slots of the state model's one-hot condition and critic heads
@@ -135,6 +155,7 @@ class CuGROConfig:
     acting: ActingConfig = field(default_factory=ActingConfig)
     normalization: NormalizationConfig = field(default_factory=NormalizationConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+    distributed: DistributedConfig = field(default_factory=DistributedConfig)
     profile: str = ""            # informational: the profile/file it was loaded from
 
     def to_dict(self) -> dict[str, Any]:
@@ -293,6 +314,13 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
            f"must be one of {list(POLICY_FRAMES)}, got {c.normalization.policy_frame!r}")
     e = c.evaluation
     _check(e.episodes >= 1, source, "evaluation.episodes", "must be >= 1")
+    d = c.distributed
+    _check(d.batch_mode in BATCH_MODES, source, "distributed.batch_mode",
+           f"must be one of {list(BATCH_MODES)}, got {d.batch_mode!r}")
+    _check(d.lr_scaling in LR_SCALINGS, source, "distributed.lr_scaling",
+           f"must be one of {list(LR_SCALINGS)}, got {d.lr_scaling!r}")
+    _check(d.backend in BACKENDS, source, "distributed.backend", f"must be one of {list(BACKENDS)}, got {d.backend!r}")
+    _check(d.timeout_s > 0, source, "distributed.timeout_s", "must be > 0")
 
 
 # --------------------------------------------------------------------------------------------

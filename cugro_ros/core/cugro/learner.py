@@ -43,6 +43,7 @@ from cugro_ros import __version__
 from cugro_ros.core.cugro.checkpoint import CheckpointError, load_into, read_arrays, read_manifest, read_weights
 from cugro_ros.core.cugro.config import CuGROConfig
 from cugro_ros.core.cugro.critic import MultiHeadCritic
+from cugro_ros.core.cugro.distributed import DistContext, batch_plan, check_batches, sample_actions, sample_states
 from cugro_ros.core.cugro.loops import (
     FitStats,
     IndexSampler,
@@ -220,6 +221,8 @@ class CuGROLearner:
             raise LearnerError(f"config device '{config.device}' but CUDA is not available here")
         if config.torch_threads > 0:
             torch.set_num_threads(config.torch_threads)
+        self.dist = DistContext.current()    # this rank under torchrun; world size 1 otherwise
+        check_batches(config, self.dist.world_size)
 
     @property
     def num_tasks(self) -> int:
@@ -457,8 +460,8 @@ class CuGROLearner:
         for start in range(0, n, c.batch_size):
             count = min(c.batch_size, n - start)
             if self.method.state_source == "generated":
-                with torch.no_grad():
-                    s_norm = self.state_model.sample(task, count, steps=c.steps, solver=c.solver, generator=gen)
+                with torch.no_grad():   # split across ranks under torchrun, the same rows on every rank
+                    s_norm = sample_states(self.dist, self.state_model, task, count, c.steps, c.solver, gen)
             else:  # noise: N(0, noise_std^2) in the normalised box, clipped to [-1, 1]
                 s_norm = torch.randn(count, self.state_dim, generator=gen, device=self.device)
                 s_norm = (s_norm * c.noise_std).clamp_(-1.0, 1.0)
@@ -473,8 +476,8 @@ class CuGROLearner:
         out = []
         with torch.no_grad():
             for start in range(0, len(s_norm), c.batch_size):
-                a = self.behavior.sample(self._tensor(s_norm[start:start + c.batch_size]), steps=c.steps,
-                                         solver=c.solver, generator=gen)
+                a = sample_actions(self.dist, self.behavior, self._tensor(s_norm[start:start + c.batch_size]),
+                                   c.steps, c.solver, gen)
                 out.append(frame.action_norm(task).denormalize(_numpy(a)))
         return np.concatenate(out)
 
@@ -519,17 +522,21 @@ class CuGROLearner:
                 tasks.append(replay["heads"][rows])
         x = self._tensor(np.concatenate(parts))
         ids = self._tensor(np.concatenate(tasks), np.int64)
-        model = self.state_model
-        sampler = IndexSampler(len(x), c.batch_size, phase_seed(self.config.seed, position, "state/sampler"))
+        model, d = self.state_model, self.dist
+        plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, "state.batch_size")
+        sampler = IndexSampler(len(x), plan.per_rank, phase_seed(self.config.seed, position, "state/sampler"),
+                               d.rank, d.world_size)
         gen = self._generator(position, "state")
+        run = d.data_parallel(model)
 
         def step():
             idx = sampler.next().to(self.device)
-            return model.loss(x[idx], ids[idx], generator=gen), len(idx)
+            return run(lambda m: m.loss(x[idx], ids[idx], generator=gen, shard=d.shard)), len(idx)
 
         model.train()
-        fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(x), c.batch_size), c.lr, c.grad_clip,
-                 f"[{self.method.name} task {position}] state model", self.log, self.config.log_every)
+        fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(x), plan.global_batch), plan.lr,
+                 c.grad_clip, f"[{self.method.name} task {position}] state model", self.log, self.config.log_every,
+                 dist=d)
         model.eval()
         self.state_model_tasks = position + 1
         stats.update(rows=int(len(x)), state_fit=fs.to_dict())
@@ -551,17 +558,21 @@ class CuGROLearner:
         s_raw, a_raw, tasks = self._policy_rows(dataset, progress)
         s_norm, a_norm = self.frame.normalize(s_raw, a_raw, tasks)
         s, a = self._tensor(s_norm), self._tensor(a_norm)
-        model = self.behavior
-        sampler = IndexSampler(len(s), c.batch_size, phase_seed(self.config.seed, position, "behavior/sampler"))
+        model, d = self.behavior, self.dist
+        plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, "behavior.batch_size")
+        sampler = IndexSampler(len(s), plan.per_rank, phase_seed(self.config.seed, position, "behavior/sampler"),
+                               d.rank, d.world_size)
         gen = self._generator(position, "behavior")
+        run = d.data_parallel(model)
 
         def step():
             idx = sampler.next().to(self.device)
-            return model.loss(s[idx], a[idx], generator=gen), len(idx)
+            return run(lambda m: m.loss(s[idx], a[idx], generator=gen, shard=d.shard)), len(idx)
 
         model.train()
-        fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(s), c.batch_size), c.lr, c.grad_clip,
-                 f"[{self.method.name} task {position}] behavior model", self.log, self.config.log_every)
+        fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(s), plan.global_batch), plan.lr,
+                 c.grad_clip, f"[{self.method.name} task {position}] behavior model", self.log,
+                 self.config.log_every, dist=d)
         model.eval()
         stats.update(rows=int(len(s)), real_rows=int(len(dataset)), behavior_fit=fs.to_dict())
 
@@ -583,7 +594,8 @@ class CuGROLearner:
                 rows = replay["heads"] == k
                 pseudo.append((int(k), self._tensor(ps[rows]), self._tensor(pa[rows]),
                                self._tensor(replay["labels"][rows])))
-        steps = steps_for(c.steps, c.epochs, len(dataset), c.batch_size)
+        plan = batch_plan(c.batch_size, c.lr, self.config.distributed, self.dist.world_size, "critic.batch_size")
+        steps = steps_for(c.steps, c.epochs, len(dataset), plan.global_batch)
         fits: list[FitStats] = []
         for iteration in range(1, c.value_iterations + 1):
             if iteration > 1:   # SfBC in-sample planning: re-target head K with V from the current models
@@ -591,9 +603,9 @@ class CuGROLearner:
             step = self._critic_step(position, real, pseudo, phase_seed(seed, position, f"critic/{iteration}"))
             critic.train()
             desc = f"[{self.method.name} task {position}] critic"
-            fits.append(fit(step, critic.parameters(), steps, c.lr, c.grad_clip,
+            fits.append(fit(step, critic.parameters(), steps, plan.lr, c.grad_clip,
                             desc + (f" (iteration {iteration})" if c.value_iterations > 1 else ""),
-                            self.log, self.config.log_every))
+                            self.log, self.config.log_every, dist=self.dist))
             critic.eval()
         total = FitStats(sum(f.steps for f in fits), sum(f.samples for f in fits), sum(f.seconds for f in fits),
                          fits[-1].final_loss, [x for f in fits for x in f.losses])
@@ -603,21 +615,24 @@ class CuGROLearner:
     def _critic_step(self, head: int, real: tuple[torch.Tensor, ...],
                      pseudo: list[tuple[int, torch.Tensor, torch.Tensor, torch.Tensor]], seed: int):
         """The critic's loss on one batch: real rows of task K plus `pseudo_batch_size` rows per old head."""
-        c, critic = self.config.critic, self.critic
+        c, d = self.config.critic, self.dist
         lam = c.distill_lambda
         real_s, real_a, real_y = real
-        real_sampler = IndexSampler(len(real_s), c.batch_size, seed)
-        pseudo_samplers = [IndexSampler(len(p[1]), c.pseudo_batch_size or c.batch_size, seed + 1 + k)
+        dc = self.config.distributed
+        real_batch = batch_plan(c.batch_size, c.lr, dc, d.world_size, "critic.batch_size").per_rank
+        pseudo_batch = batch_plan(c.pseudo_batch_size or c.batch_size, c.lr, dc, d.world_size,
+                                  "critic.pseudo_batch_size").per_rank
+        real_sampler = IndexSampler(len(real_s), real_batch, seed, d.rank, d.world_size)
+        pseudo_samplers = [IndexSampler(len(p[1]), pseudo_batch, seed + 1 + k, d.rank, d.world_size)
                            for k, p in enumerate(pseudo)]
+        # Without pseudo pairs only head K is in the loss: the other heads get no gradient.
+        run = d.data_parallel(self.critic, find_unused_parameters=not pseudo and self.critic.num_heads > 1)
 
-        def step() -> tuple[torch.Tensor, int]:
-            idx = real_sampler.next().to(real_s.device)
+        def loss_of(critic: MultiHeadCritic, idx: torch.Tensor, picks: list[torch.Tensor]) -> torch.Tensor:
             # (Q^K(s, a) - G_tilde)^2 on D_K
             loss = torch.mean((critic(real_s[idx], real_a[idx], head) - real_y[idx]) ** 2)
-            rows = len(idx)
             if not pseudo:
-                return loss, rows
-            picks = [sampler.next().to(real_s.device) for sampler in pseudo_samplers]
+                return loss
             q_all = critic.all_heads(torch.cat([ps[i] for (_, ps, _, _), i in zip(pseudo, picks, strict=True)]),
                                      torch.cat([pa[i] for (_, _, pa, _), i in zip(pseudo, picks, strict=True)]))
             at = 0
@@ -625,8 +640,12 @@ class CuGROLearner:
                 # + lambda * sum_{k<K} mean (Q^k(s_hat, a_hat) - Q_old^k(s_hat, a_hat))^2
                 loss = loss + lam * torch.mean((q_all[at:at + len(i), k] - labels[i]) ** 2)
                 at += len(i)
-                rows += len(i)
-            return loss, rows
+            return loss
+
+        def step() -> tuple[torch.Tensor, int]:
+            idx = real_sampler.next().to(real_s.device)
+            picks = [sampler.next().to(real_s.device) for sampler in pseudo_samplers]
+            return run(loss_of, idx, picks), len(idx) + sum(len(i) for i in picks)
 
         return step
 

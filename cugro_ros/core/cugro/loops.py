@@ -4,8 +4,10 @@
   and takes its own slice of each global batch, so sharding by rank is a constructor argument.
 - `ProgressLog`: the per-phase progress bar (loss, rate, ETA) and summary lines; only rank 0 prints.
 - `fit`: the gradient-step loop over a `loss_fn(indices) -> loss`. The model and the data live in
-  the closure; `fit` only sees indices, the parameters and the optimiser settings. Under DDP the
-  parameters would belong to a DistributedDataParallel module and nothing here would change.
+  the closure; `fit` only sees indices, the parameters and the optimiser settings. Under DDP
+  (distributed.py) the closure's loss is a DistributedDataParallel forward, whose backward
+  all-reduces the gradients; `fit` only averages the logged loss over the ranks and counts the
+  samples of all of them.
 """
 
 from __future__ import annotations
@@ -17,9 +19,13 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
+
+if TYPE_CHECKING:
+    from cugro_ros.core.cugro.distributed import DistContext
 
 
 class IndexSampler:
@@ -153,8 +159,12 @@ StepFn = Callable[[], tuple[Tensor, int]]
 
 
 def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: float, grad_clip: float,
-        desc: str, log: ProgressLog, log_every: int = 50) -> FitStats:
-    """`steps` Adam steps; `step_fn()` draws its batch (from its `IndexSampler`s) and returns (loss, rows)."""
+        desc: str, log: ProgressLog, log_every: int = 50, dist: DistContext | None = None) -> FitStats:
+    """`steps` Adam steps; `step_fn()` draws its batch (from its `IndexSampler`s) and returns (loss, rows).
+
+    `dist`: the job's ranks (data-parallel): `rows` are this rank's, every rank computes as many.
+    """
+    world = dist.world_size if dist is not None else 1
     params = [p for p in params if p.requires_grad]
     stats = FitStats()
     if steps <= 0:
@@ -167,15 +177,17 @@ def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: f
             loss, rows = step_fn()
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            # (data-parallel: gradients would be all-reduced here, by DDP's hooks)
+            # (data-parallel: DDP's hooks have all-reduced the gradients by now: the global batch's mean)
             if grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(params, max_norm=grad_clip)
             optimizer.step()
             window += float(loss.detach())
             window_n += 1
-            stats.samples += rows
+            stats.samples += rows * world
             if window_n == log_every or step == steps - 1:
                 mean = window / window_n
+                if dist is not None:
+                    mean = dist.mean(mean)   # equal shards: the mean of the ranks' means is the global batch's
                 stats.losses.append(mean)
                 bar.set_postfix(loss=f"{mean:.4f}", refresh=False)
                 bar.update(window_n)

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from cugro_ros.core.cugro.checkpoint import CheckpointError, write_checkpoint
 from cugro_ros.core.cugro.config import CuGROConfig
+from cugro_ros.core.cugro.distributed import DistContext
 from cugro_ros.core.cugro.learner import CuGROLearner, TaskProgress, dataset_fingerprint
 from cugro_ros.core.cugro.loops import ProgressLog, is_main_process
 from cugro_ros.core.cugro.methods import Method, get_method
@@ -30,7 +31,8 @@ from cugro_ros.core.data import Dataset
 
 _COMPLETE = re.compile(r"^task_(\d+)$")
 # Settings that do not change what is learned; a resumed run may change them.
-_RESUME_FREE = {"profile", "log_every", "torch_threads", "device", "evaluation", "acting"}
+_RESUME_FREE = {"profile", "log_every", "torch_threads", "device", "evaluation", "acting",
+                "distributed.backend", "distributed.timeout_s"}
 
 PhaseHook = Callable[[CuGROLearner, TaskProgress, Path], None]
 TaskHook = Callable[[int, Path, CuGROLearner], None]
@@ -66,9 +68,9 @@ def latest_checkpoint(out_dir: str | Path) -> Path:
 def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
     keys = []
     for key in sorted(set(a) | set(b)):
-        if not prefix and key in _RESUME_FREE:
-            continue
         dotted = f"{prefix}{key}"
+        if dotted in _RESUME_FREE:
+            continue
         va, vb = a.get(key), b.get(key)
         if isinstance(va, dict) and isinstance(vb, dict):
             keys += config_differences(va, vb, dotted + ".")
@@ -113,9 +115,22 @@ class ContinualTrainer:
 
     # -- saving -----------------------------------------------------------------------------------
     def _save(self, learner: CuGROLearner, progress: TaskProgress, path: Path) -> Path:
-        if not is_main_process():
-            return path
-        return write_checkpoint(path, learner.manifest(progress), learner.weights(), learner.replay_arrays(progress))
+        """Rank 0 writes; under torchrun every rank waits until the checkpoint is on disk."""
+        if is_main_process():
+            write_checkpoint(path, learner.manifest(progress), learner.weights(), learner.replay_arrays(progress))
+        learner.dist.barrier()
+        return path
+
+    def _check_ranks_agree(self, datasets: Sequence[Dataset]) -> None:
+        """Under torchrun: every rank loaded the same datasets and sees the same run directory."""
+        ctx = DistContext.current()
+        if not ctx.active:
+            return
+        ctx.check_same(" ".join(dataset_fingerprint(d) for d in datasets),
+                       "the datasets (fingerprints) loaded")
+        listing = sorted(p.name for p in self.out_dir.iterdir() if p.name.startswith("task_"))
+        ctx.check_same(" ".join(listing), f"the checkpoints seen in {self.out_dir} (it must be one shared "
+                       f"directory for all ranks)")
 
     def _partial_path(self, position: int) -> Path:
         return self.out_dir / f"{checkpoint_name(position)}.partial"
@@ -127,6 +142,7 @@ class ContinualTrainer:
         if not datasets:
             raise ValueError("no datasets given")
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        self._check_ranks_agree(datasets)
         if self.method.joint:
             return [self._run_joint(datasets, on_task, on_phase)]
         done = completed_checkpoints(self.out_dir)
@@ -163,7 +179,8 @@ class ContinualTrainer:
                                           final=self.final and position == len(datasets) - 1,
                                           progress=progress, on_phase=phase_done)
             path = self._save(learner, progress, self.out_dir / checkpoint_name(position))
-            shutil.rmtree(partial, ignore_errors=True)
+            if is_main_process():
+                shutil.rmtree(partial, ignore_errors=True)
             self.log.info(f"[{self.method.name}] task {position} done: checkpoint {path}")
             paths.append(path)
             if on_task is not None:
@@ -189,7 +206,8 @@ class ContinualTrainer:
 
         progress = learner.learn_joint(datasets, progress=progress, on_phase=phase_done)
         path = self._save(learner, progress, final_path)
-        shutil.rmtree(partial, ignore_errors=True)
+        if is_main_process():
+            shutil.rmtree(partial, ignore_errors=True)
         if on_task is not None:
             on_task(position, path, learner)
         return path
