@@ -1,4 +1,8 @@
-"""`cugro train`: learn a task sequence with CuGRO (or a baseline), one checkpoint per task, resumable."""
+"""`cugro train`: learn a task sequence with CuGRO (or a baseline), one checkpoint per task, resumable.
+
+Runs unchanged under torchrun (data-parallel, docs/scale-out.md): every rank trains on its share of
+each batch; rank 0 alone writes checkpoints, logs, results and prints.
+"""
 
 from __future__ import annotations
 
@@ -43,37 +47,66 @@ def run(args: argparse.Namespace) -> int:
     from cugro_ros.core.cugro.checkpoint import CheckpointError
     from cugro_ros.core.cugro.config import ConfigError
     from cugro_ros.core.cugro.datasets import load_sequence
+    from cugro_ros.core.cugro.distributed import DistributedError, init_distributed, report_failure
+    from cugro_ros.core.cugro.distributed import shutdown_distributed as shutdown
     from cugro_ros.core.cugro.learner import LearnerError
-    from cugro_ros.core.cugro.loops import ProgressLog
     from cugro_ros.core.cugro.methods import get_method
-    from cugro_ros.core.cugro.trainer import ContinualTrainer
     from cugro_ros.core.data import DatasetError
+
+    where = "cugro train"
+
+    def fail(exc: BaseException) -> int:
+        report_failure(exc)      # under torchrun: into the failure summary too
+        print(f"{where}: {exc}", file=sys.stderr, flush=True)
+        return 2
 
     try:
         config = load_config_from_args(args)
         method = get_method(args.method)
+        ctx = init_distributed(config)
         datasets = load_sequence(args.datasets)
-    except (ConfigError, DatasetError, ValueError) as exc:
-        print(f"cugro train: {exc}", file=sys.stderr)
-        return 2
+    except (ConfigError, DatasetError, DistributedError, ValueError) as exc:
+        return fail(exc)
+    if ctx.active:
+        where = f"cugro train ({ctx.label})"
+    try:
+        return _train(args, config, method, datasets, ctx)
+    except (CheckpointError, LearnerError, DistributedError) as exc:
+        return fail(exc)
+    except Exception as exc:     # a crash: its traceback goes to torchrun's failure summary as well
+        report_failure(exc)
+        if ctx.active:
+            print(f"{where}: failed ({type(exc).__name__}). A failure on one rank ends the whole job: the first "
+                  f"one is torchrun's 'Root Cause'. A collective that timed out or lost its peer means another rank "
+                  f"crashed, hung or was unreachable for distributed.timeout_s={config.distributed.timeout_s:g} s.",
+                  file=sys.stderr, flush=True)
+        raise
+    finally:
+        shutdown()
+
+
+def _train(args: argparse.Namespace, config, method, datasets, ctx) -> int:
+    from cugro_ros.core.cugro.loops import ProgressLog
+    from cugro_ros.core.cugro.trainer import ContinualTrainer
+
     log = ProgressLog(enabled=not args.quiet)
     log.info(f"cugro train: method {method.name}, config {config.profile or args.config}, {len(datasets)} task(s): "
-             + ", ".join(f"{d.spec.describe()} ({len(d)} transitions)" for d in datasets))
+             + ", ".join(f"{d.spec.describe()} ({len(d)} transitions)" for d in datasets)
+             + (f"; data-parallel over {ctx.world_size} ranks ({ctx.backend})" if ctx.active else ""))
     trainer = ContinualTrainer(config, method, args.out, log, final=args.final)
     on_task = None
-    if args.evaluate:
+    evaluate = args.evaluate and ctx.is_main    # evaluation and results: rank 0 only
+    if evaluate:
         from cugro_ros.core.evaluation.continual import MethodEvaluator
 
         evaluator = MethodEvaluator(method.name, args.out, len(datasets), config, log, datasets)
         on_task = evaluator.on_task
-    try:
-        paths = trainer.run(datasets, on_task=on_task)
-    except (CheckpointError, LearnerError) as exc:
-        print(f"cugro train: {exc}", file=sys.stderr)
-        return 2
+    paths = trainer.run(datasets, on_task=on_task)
+    if not ctx.is_main:
+        return 0
     for p in paths:
         print(p)
-    if args.evaluate:
+    if evaluate:
         from cugro_ros.core.evaluation.report import format_table, results_document
 
         entry = evaluator.finish(paths)
