@@ -30,12 +30,10 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, String
@@ -433,26 +431,13 @@ class CollectorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Init, spin until SIGINT/SIGTERM (or the last task with exit_when_done), shut down cleanly."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CollectorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, TaskSpecError, ParameterException) as exc:
-        # A bad value given at start (-p / --params-file): say which, no traceback.
-        print(f"collector: invalid configuration: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0 if node is None or not node._counts["failed_tasks"] else 1
+    """Init, spin until SIGINT/SIGTERM (or the last task with exit_when_done), shut down cleanly.
+
+    Exit 1 on an invalid start-up configuration (-p / --params-file) or when a task failed.
+    """
+    return common.run_node("collector", CollectorNode, (ConfigError, TaskSpecError, ParameterException), 1,
+                           args=args, keep_spinning=lambda node: not node.finished,
+                           exit_code=lambda node: 0 if node is None or not node._counts["failed_tasks"] else 1)
 
 
 if __name__ == "__main__":

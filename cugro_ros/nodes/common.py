@@ -1,5 +1,5 @@
 """What every node shares: topic names, QoS profiles, message <-> array conversion, diagnostics,
-parameter declaration from a dataclass of defaults.
+parameter declaration from a dataclass of defaults, and the `main()` of a node (`run_node`).
 
 Topic names are relative so that `--ros-args -r __ns:=/robot1` and remapping work. The
 interfaces are documented in docs/interfaces.md.
@@ -9,12 +9,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Collection, Mapping
+import sys
+from collections.abc import Callable, Collection, Mapping
 from typing import Any
 
 import numpy as np
+import rclpy
+import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -137,3 +142,49 @@ def declare_parameters(node: Node, defaults: Any, docs: Mapping[str, str],
             values[name] = node.declare_parameter(name, default, desc).value
     return values
 
+
+def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type[Exception], ...],
+             error_exit_code: int = 1, *, args: list[str] | None = None,
+             error_label: str = "invalid configuration", init_kwargs: Mapping[str, Any] | None = None,
+             make_executor: Callable[[], Executor] = SingleThreadedExecutor,
+             keep_spinning: Callable[[Node], bool] | None = None,
+             before_destroy: Callable[[Node], None] | None = None,
+             exit_code: Callable[[Node | None], int] | None = None) -> int:
+    """A node's `main()`: init, build the node, spin until SIGINT/SIGTERM, destroy it, shut down; the exit code.
+
+    `keep_spinning(node)`: spin_once (0.1 s) while it and rclpy.ok() hold instead of executor.spin().
+    A `config_errors` exception (a bad value given at start: -p / --params-file) is reported on stderr as
+    "<name>: <error_label>: <message>", without a traceback, and gives `error_exit_code`.
+    Shutdown race: on SIGTERM rclpy's handler shuts the context down, possibly while a callback is
+    publishing; the RCLError/InvalidHandle ("context is invalid") that then escapes spin() is part of
+    shutdown once the context is no longer ok: logged at debug level, exit as after a clean stop.
+    `before_destroy(node)` runs before node.destroy_node(); `exit_code(node)` gives the code after a stop
+    (default 0).
+    """
+    rclpy.init(args=args, **(init_kwargs or {}))
+    node = None
+    try:
+        node = make_node()
+        executor = make_executor()
+        executor.add_node(node)
+        if keep_spinning is None:
+            executor.spin()
+        else:
+            while rclpy.ok() and keep_spinning(node):
+                executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except config_errors as exc:
+        print(f"{name}: {error_label}: {exc}", file=sys.stderr)
+        return error_exit_code
+    except (RCLError, InvalidHandle) as exc:
+        if rclpy.ok():
+            raise
+        rclpy.logging.get_logger(name).debug(f"{type(exc).__name__} while the context shut down: {exc}")
+    finally:
+        if node is not None:
+            if before_destroy is not None:
+                before_destroy(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return exit_code(node) if exit_code is not None else 0

@@ -47,10 +47,8 @@ from collections import Counter, deque
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -700,26 +698,14 @@ class LearnerNode(Node):
         super().destroy_node()
 
 
+def _ignore_sigint(node: Node) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second Ctrl-C must not break the clean stop
+
+
 def main(args: list[str] | None = None) -> int:
     """Init, spin until SIGINT/SIGTERM, stop the worker, shut down cleanly."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = LearnerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, TaskSpecError) as exc:
-        print(f"learner: invalid configuration: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second Ctrl-C must not break the clean stop
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return common.run_node("learner", LearnerNode, (ConfigError, TaskSpecError), 1, args=args,
+                           before_destroy=_ignore_sigint)
 
 
 if __name__ == "__main__":

@@ -39,10 +39,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -495,23 +493,7 @@ class PolicyNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Init, spin until SIGINT/SIGTERM, shut down cleanly; exit 1 on an invalid start-up configuration."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PolicyNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        print(f"policy: invalid configuration: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return common.run_node("policy", PolicyNode, (ConfigError,), 1, args=args)
 
 
 if __name__ == "__main__":

@@ -34,9 +34,9 @@ import time
 from collections import deque
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -362,33 +362,29 @@ class RecorderNode(Node):
 
 
 
+def _events_executor() -> Executor:
+    from rclpy.experimental import EventsExecutor  # about 3x the message rate of SingleThreadedExecutor
+
+    return EventsExecutor()
+
+
 def main(args: list[str] | None = None) -> int:
     """Init, spin until SIGINT/SIGTERM, finish the open file, exit 0 (2 on a bad parameter)."""
     # Our own handlers: the open file is finished and announced before the context goes down.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # (default 5 ms) keeps the callbacks timely
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    node = None
-    try:
-        node = RecorderNode()
-        from rclpy.experimental import EventsExecutor  # about 3x the message rate of SingleThreadedExecutor
 
-        executor = EventsExecutor()
-        executor.add_node(node)
-        # spin_once in a loop: EventsExecutor.spin() hangs in the pip Jazzy wheels.
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except ConfigError as exc:
-        print(f"recorder: invalid parameter: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.finish()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    def make_node() -> RecorderNode:
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # (default 5 ms) keeps the callbacks timely
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        return RecorderNode()
+
+    # spin_once in a loop (keep_spinning): EventsExecutor.spin() hangs in the pip Jazzy wheels.
+    return common.run_node("recorder", make_node, (ConfigError,), 2, args=args,
+                           error_label="invalid parameter",
+                           init_kwargs={"signal_handler_options": SignalHandlerOptions.NO},
+                           make_executor=_events_executor, keep_spinning=lambda node: not stop.is_set(),
+                           before_destroy=lambda node: node.finish())
 
 
 if __name__ == "__main__":

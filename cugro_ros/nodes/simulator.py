@@ -36,12 +36,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -477,24 +475,9 @@ class SimulatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Init, spin until SIGINT/SIGTERM (rclpy's handlers shut the context down), exit 0."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimulatorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, TaskSpecError, ParameterException) as exc:
-        # A bad value given at start (-p / --params-file): say which, no traceback.
-        print(f"simulator: invalid configuration: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # A bad value given at start (-p / --params-file): said on stderr, exit 1.
+    return common.run_node("simulator", SimulatorNode, (ConfigError, TaskSpecError, ParameterException), 1,
+                           args=args)
 
 
 if __name__ == "__main__":

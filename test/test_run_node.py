@@ -1,0 +1,78 @@
+"""common.run_node, the `main()` every node shares: exit codes, configuration errors, the shutdown race."""
+
+from __future__ import annotations
+
+import pytest
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from cugro_ros.nodes import common
+
+
+class BadValue(ValueError):
+    pass
+
+
+class Racer(Node):
+    """Its timer shuts the context down (what rclpy's SIGTERM handler does) and then publishes."""
+
+    def __init__(self, shutdown_first: bool = True):
+        super().__init__("racer")
+        self.shutdown_first = shutdown_first
+        self.pub = self.create_publisher(String, "race", 10)
+        self.create_timer(0.01, self._tick)
+        self.events: list[str] = []
+
+    def _tick(self) -> None:
+        if self.shutdown_first:
+            rclpy.shutdown()
+            self.pub.publish(String(data="late"))  # RCLError: publisher's context is invalid
+        else:
+            raise RCLError("a real failure while the context is fine")
+
+    def destroy_node(self) -> None:
+        self.events.append("destroy")
+        super().destroy_node()
+
+
+def test_the_publish_after_shutdown_race_is_a_clean_stop_and_steps_run_in_order():
+    nodes: list[Racer] = []
+
+    def make() -> Racer:
+        nodes.append(Racer())
+        return nodes[-1]
+
+    code = common.run_node("racer", make, (BadValue,), 3, before_destroy=lambda node: node.events.append("before"),
+                           exit_code=lambda node: 7 if node is nodes[0] else 8)
+    assert code == 7
+    assert nodes[0].events == ["before", "destroy"]
+    assert not rclpy.ok()
+
+
+def test_an_rcl_error_while_the_context_is_ok_still_propagates():
+    with pytest.raises(RCLError, match="real failure"):
+        common.run_node("racer", lambda: Racer(shutdown_first=False), (BadValue,), 3)
+    assert not rclpy.ok()  # shut down on the way out all the same
+
+
+def test_a_configuration_error_is_one_stderr_line_and_its_exit_code(capsys):
+    def make() -> Node:
+        raise BadValue("horizon must be >= 0, got -1")
+
+    code = common.run_node("thing", make, (BadValue,), 3, error_label="invalid parameter")
+    assert code == 3
+    assert capsys.readouterr().err == "thing: invalid parameter: horizon must be >= 0, got -1\n"
+    assert not rclpy.ok()
+
+
+def test_keep_spinning_stops_the_spin_once_loop():
+    calls = []
+
+    def keep(node: Node) -> bool:
+        calls.append(node.get_name())
+        return len(calls) < 3
+
+    assert common.run_node("idle", lambda: Node("idle"), (BadValue,), keep_spinning=keep) == 0
+    assert calls == ["idle"] * 3
