@@ -102,7 +102,9 @@ def init_distributed(config: CuGROConfig) -> DistContext:
                                 rank=int(os.environ["RANK"]), world_size=world, timeout=timeout)
     else:
         dist.init_process_group(backend, timeout=timeout)
-    return DistContext.current()
+    ctx = DistContext.current()
+    check_batches(config, ctx.world_size)   # before any data is loaded
+    return ctx
 
 
 def shutdown_distributed() -> None:
