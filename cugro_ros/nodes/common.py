@@ -49,6 +49,12 @@ STREAM_QOS = QoSProfile(
     depth=10000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
 )
+# Latched announcements (dataset, checkpoint), read with a deeper queue than the publisher's depth 1: two
+# announcements in a row must not overwrite each other before the callback takes them.
+ANNOUNCEMENT_QOS = QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
 # Control loop (observation/action): reliable so lockstep never stalls on a lost message.
 CONTROL_QOS = QoSProfile(
     depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,

@@ -68,10 +68,7 @@ LEDGER_FORMAT = "cugro-learner-state"
 POLL_PERIOD_S = 0.05
 REQUEST_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST)
-# Latched announcements, read with a deeper queue than the publisher's depth 1: two announcements in a
-# row must not overwrite each other before the callback takes them.
-ANNOUNCEMENT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+ANNOUNCEMENT_QOS = common.ANNOUNCEMENT_QOS  # the dataset announcements
 
 
 class ConfigError(ValueError):

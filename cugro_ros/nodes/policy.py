@@ -43,7 +43,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import SetBool
 
@@ -54,8 +53,7 @@ from cugro_ros.nodes.paths import PathRefused, check_complete_checkpoint, comple
 ACTIVE_TOPIC = "~/active"
 REJECT_REASONS = ("wrong_length", "not_finite", "unknown_task", "no_task", "no_policy")
 POLL_PERIOD_S = 0.02
-ANNOUNCEMENT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+ANNOUNCEMENT_QOS = common.ANNOUNCEMENT_QOS  # the checkpoint announcements
 
 
 class ConfigError(ValueError):
