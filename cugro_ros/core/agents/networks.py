@@ -20,6 +20,17 @@ def mlp(in_dim: int, out_dim: int, hidden: Sequence[int], activation: type[nn.Mo
     return nn.Sequential(*layers)
 
 
+class QNetwork(nn.Module):
+    """Q(s, a): an MLP on the concatenated observation and action (SAC's and TD3's critics)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int]):
+        super().__init__()
+        self.net = mlp(obs_dim + act_dim, 1, hidden)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, action], dim=1))
+
+
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """theta_target <- tau * theta + (1 - tau) * theta_target   (Polyak averaging), one fused call."""

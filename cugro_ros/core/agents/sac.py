@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from cugro_ros.core.agents.networks import action_scaling, adam, mlp, seeded_init, soft_update
+from cugro_ros.core.agents.networks import QNetwork, action_scaling, adam, mlp, seeded_init, soft_update
 from cugro_ros.core.agents.replay import Batch
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -38,15 +38,6 @@ class SACConfig:
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
-
-
-class SoftQNetwork(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
-        super().__init__()
-        self.net = mlp(obs_dim + act_dim, 1, hidden)
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, action], dim=1))
 
 
 class Actor(nn.Module):
@@ -93,10 +84,10 @@ class SAC:
         self.action_high = np.asarray(action_high, dtype=np.float64)
         with seeded_init(seed):
             self.actor = Actor(obs_dim, act_dim, cfg.hidden, action_low, action_high)
-            self.qf1 = SoftQNetwork(obs_dim, act_dim, cfg.hidden)
-            self.qf2 = SoftQNetwork(obs_dim, act_dim, cfg.hidden)
-            self.qf1_target = SoftQNetwork(obs_dim, act_dim, cfg.hidden)
-            self.qf2_target = SoftQNetwork(obs_dim, act_dim, cfg.hidden)
+            self.qf1 = QNetwork(obs_dim, act_dim, cfg.hidden)
+            self.qf2 = QNetwork(obs_dim, act_dim, cfg.hidden)
+            self.qf1_target = QNetwork(obs_dim, act_dim, cfg.hidden)
+            self.qf2_target = QNetwork(obs_dim, act_dim, cfg.hidden)
         self.qf1_target.load_state_dict(self.qf1.state_dict())
         self.qf2_target.load_state_dict(self.qf2.state_dict())
         self.generator = torch.Generator().manual_seed(seed)

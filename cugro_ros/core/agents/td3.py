@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from cugro_ros.core.agents.networks import action_scaling, adam, mlp, seeded_init, soft_update
+from cugro_ros.core.agents.networks import QNetwork, action_scaling, adam, mlp, seeded_init, soft_update
 from cugro_ros.core.agents.replay import Batch
 
 
@@ -36,15 +36,6 @@ class TD3Config:
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
-
-
-class QNetwork(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
-        super().__init__()
-        self.net = mlp(obs_dim + act_dim, 1, hidden)
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, action], dim=1))
 
 
 class Actor(nn.Module):
