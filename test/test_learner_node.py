@@ -252,8 +252,10 @@ def _gone(pid: int) -> bool:
 @pytest.mark.skipif(not (INSTALL / "cugro_ros" / "lib" / "cugro_ros" / "learner").exists(),
                     reason="run scripts/setup.sh (colcon build) first")
 def test_a_killed_learner_resumes_from_its_last_checkpoint(rclpy_context, data_root, tmp_path):
+    # behavior.epochs sizes task 1's behavior phase: long enough (seconds) that the kill lands inside it
+    # on a fast, idle machine too (at 12 epochs the phase took 0.9 s and the task finished before the kill).
     ckpt = tmp_path / "ckpt"
-    args = ["-p", "config:=test", "-p", "config_overrides:=\"['behavior.epochs=12','state.steps=5','critic.steps=5',"
+    args = ["-p", "config:=test", "-p", "config_overrides:=\"['behavior.epochs=60','state.steps=5','critic.steps=5',"
             "'log_every=5']\"", "-p", f"checkpoint_dir:={ckpt}", "-p", f"dataset_roots:=\"['{data_root}']\"",
             "-p", "progress_period_s:=0.1"]
     probe = Probe(rclpy_context)
