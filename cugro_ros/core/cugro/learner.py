@@ -510,6 +510,28 @@ class CuGROLearner:
         replay["labels"] = self._q_labels(replay, self.critic, old_frame)
 
     # -- training phases --------------------------------------------------------------------------
+    def _fit_diffusion(self, model, c, phase: str, label: str, first: torch.Tensor, second: torch.Tensor,
+                       position: int):
+        """Train `model.loss(first, second)` (state model: states, task ids; behavior: states, actions) with
+        rank-sharded batches, seeded noise and DDP when distributed; returns the fit statistics."""
+        d = self.dist
+        plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, f"{phase}.batch_size")
+        sampler = IndexSampler(len(first), plan.per_rank, phase_seed(self.config.seed, position, f"{phase}/sampler"),
+                               d.rank, d.world_size)
+        gen = self._generator(position, phase)
+        run = d.data_parallel(model)
+
+        def step():
+            idx = sampler.next().to(self.device)
+            return run(lambda m: m.loss(first[idx], second[idx], generator=gen, shard=d.shard)), len(idx)
+
+        model.train()
+        fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(first), plan.global_batch), plan.lr,
+                 c.grad_clip, f"[{self.method.name} task {position}] {label}", self.log, self.config.log_every,
+                 dist=d)
+        model.eval()
+        return fs
+
     def _train_state_model(self, dataset: Dataset, progress: TaskProgress, stats: dict[str, Any]) -> None:
         c, position = self.config.state, progress.position
         parts = [self.records[position].state_norm.normalize(dataset.obs)]
@@ -522,22 +544,7 @@ class CuGROLearner:
                 tasks.append(replay["heads"][rows])
         x = self._tensor(np.concatenate(parts))
         ids = self._tensor(np.concatenate(tasks), np.int64)
-        model, d = self.state_model, self.dist
-        plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, "state.batch_size")
-        sampler = IndexSampler(len(x), plan.per_rank, phase_seed(self.config.seed, position, "state/sampler"),
-                               d.rank, d.world_size)
-        gen = self._generator(position, "state")
-        run = d.data_parallel(model)
-
-        def step():
-            idx = sampler.next().to(self.device)
-            return run(lambda m: m.loss(x[idx], ids[idx], generator=gen, shard=d.shard)), len(idx)
-
-        model.train()
-        fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(x), plan.global_batch), plan.lr,
-                 c.grad_clip, f"[{self.method.name} task {position}] state model", self.log, self.config.log_every,
-                 dist=d)
-        model.eval()
+        fs = self._fit_diffusion(self.state_model, c, "state", "state model", x, ids, position)
         self.state_model_tasks = position + 1
         stats.update(rows=int(len(x)), state_fit=fs.to_dict())
 
@@ -558,22 +565,7 @@ class CuGROLearner:
         s_raw, a_raw, tasks = self._policy_rows(dataset, progress)
         s_norm, a_norm = self.frame.normalize(s_raw, a_raw, tasks)
         s, a = self._tensor(s_norm), self._tensor(a_norm)
-        model, d = self.behavior, self.dist
-        plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, "behavior.batch_size")
-        sampler = IndexSampler(len(s), plan.per_rank, phase_seed(self.config.seed, position, "behavior/sampler"),
-                               d.rank, d.world_size)
-        gen = self._generator(position, "behavior")
-        run = d.data_parallel(model)
-
-        def step():
-            idx = sampler.next().to(self.device)
-            return run(lambda m: m.loss(s[idx], a[idx], generator=gen, shard=d.shard)), len(idx)
-
-        model.train()
-        fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(s), plan.global_batch), plan.lr,
-                 c.grad_clip, f"[{self.method.name} task {position}] behavior model", self.log,
-                 self.config.log_every, dist=d)
-        model.eval()
+        fs = self._fit_diffusion(self.behavior, c, "behavior", "behavior model", s, a, position)
         stats.update(rows=int(len(s)), real_rows=int(len(dataset)), behavior_fit=fs.to_dict())
 
     def _train_critic(self, dataset: Dataset, progress: TaskProgress, stats: dict[str, Any]) -> None:
