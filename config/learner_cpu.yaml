@@ -13,6 +13,10 @@ behavior:
   batch_size: 256
   steps: 15000
   grad_clip: 1.0
+  # mu(a | s, k) instead of the paper's mu(a | s): on HalfCheetah-Vel the observation does not tell the
+  # tasks apart, and an unconditioned model of the union learned each new task poorly at this budget
+  # (docs/learner.md, "Task-conditioned behavior model"). `paper` keeps the paper's mu(a | s).
+  task_conditioned: true
 state:
   net: {widths: [256, 128, 64], embed_dim: 64, fourier_features: 64, fourier_scale: 30.0}
   lr: 3.0e-4

@@ -17,8 +17,9 @@ class FakeBehavior:
     def __init__(self):
         self.calls = []
 
-    def sample(self, states, steps, solver, generator, num_per_state):
+    def sample(self, states, steps, solver, generator, num_per_state, task_ids=None):
         self.calls.append((states.shape[0], num_per_state, steps, solver))
+        self.task_ids = task_ids
         b = states.shape[0]
         m = torch.arange(num_per_state, dtype=torch.float32)
         cand = torch.stack([m[None].expand(b, -1) + 100 * torch.arange(b)[:, None], -m[None].expand(b, -1)], dim=-1)

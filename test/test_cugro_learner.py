@@ -171,3 +171,42 @@ def test_device_setting_is_checked():
     if not torch.cuda.is_available():
         with pytest.raises(LearnerError, match="device 'cuda' but CUDA is not available"):
             CuGROLearner(load_config("test", {"device": "cuda"}), "cugro")
+
+
+def test_task_conditioned_behavior_uses_each_rows_task(datasets, tmp_path):
+    """behavior.task_conditioned: trained on [s, one_hot(k)] with k the row's task (real K, pseudo k), pseudo
+    actions of old task k drawn with condition k, acting on task k conditioned on k; survives a checkpoint."""
+    from cugro_ros.core.cugro.policy import CuGROPolicy
+    from cugro_ros.core.diffusion.models import BehaviorModel
+
+    learner = CuGROLearner(load_config("test", {"behavior.task_conditioned": True}), "cugro")
+    learner.learn_task(datasets[0])
+    assert learner.behavior.num_task_slots == learner.config.max_tasks
+    seen = []
+    original = BehaviorModel.condition
+
+    def spy(self, states, task_ids):
+        seen.append(torch.as_tensor(task_ids).reshape(-1).tolist())
+        return original(self, states, task_ids)
+
+    BehaviorModel.condition = spy
+    try:
+        learner.learn_task(datasets[1])
+        sampled, trained = seen[0], {k for ids in seen[1:] for k in ids}
+        assert sampled == [0]                       # pseudo actions of old task 0 ask mu(a | s, 0)
+        assert trained == {0, 1}                    # batches mix real rows (task 1) and pseudo rows (task 0)
+        seen.clear()
+        learner.act_batch(datasets[1].obs[:3], 1, generator=torch.Generator().manual_seed(0))
+        assert seen == [[1]]
+    finally:
+        BehaviorModel.condition = original
+    from cugro_ros.core.cugro.checkpoint import write_checkpoint
+
+    path = tmp_path / "ckpt"
+    write_checkpoint(path, learner.manifest(), learner.weights(), None)
+    policy = CuGROPolicy.from_checkpoint(path)
+    assert policy.learner.behavior.num_task_slots == learner.config.max_tasks
+    obs = datasets[0].obs[:4]
+    a = learner.act_batch(obs, 0, deterministic=True, generator=torch.Generator().manual_seed(3))
+    b = policy.learner.act_batch(obs, 0, deterministic=True, generator=torch.Generator().manual_seed(3))
+    assert np.allclose(a, b)

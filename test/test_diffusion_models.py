@@ -39,6 +39,29 @@ def test_behavior_candidates_are_grouped_by_state():
     assert torch.allclose(both[:6], alone, atol=1e-6)
 
 
+def test_task_conditioned_behavior_model_sees_the_task():
+    torch.manual_seed(0)
+    bm = BehaviorModel(5, 2, SMALL, num_task_slots=4)
+    assert bm.task_conditioned and bm.net.cond_dim == 5 + 4
+    s = torch.randn(3, 5)
+    cond = bm.condition(s, torch.tensor([0, 2, 3]))
+    assert torch.equal(cond[:, :5], s) and cond[:, 5:].tolist() == [[1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    assert bm.condition(s, 1)[:, 5:].tolist() == [[0, 1, 0, 0]] * 3       # one int: every row
+    assert bm.loss(s, torch.rand(3, 2), torch.tensor([0, 2, 3])).ndim == 0
+    # the task changes the samples: same state, same noise, another task
+    a0 = bm.sample(s, steps=4, generator=torch.Generator().manual_seed(0), num_per_state=5, task_ids=0, clip=False)
+    a1 = bm.sample(s, steps=4, generator=torch.Generator().manual_seed(0), num_per_state=5, task_ids=1, clip=False)
+    assert a0.shape == (15, 2) and not torch.allclose(a0, a1)
+    with pytest.raises(ValueError, match="task-conditioned.*pass task_ids"):
+        bm.sample(s, steps=2)
+    with pytest.raises(ValueError, match=r"\[0, 4\)"):
+        bm.loss(s, torch.rand(3, 2), torch.tensor([0, 1, 4]))
+    with pytest.raises(ValueError, match="3 rows but 2 task ids"):
+        bm.loss(s, torch.rand(3, 2), torch.tensor([0, 1]))
+    with pytest.raises(ValueError, match="not task-conditioned"):
+        BehaviorModel(5, 2, SMALL).sample(s, steps=2, task_ids=0)
+
+
 def test_state_model_conditions_and_errors():
     torch.manual_seed(0)
     sm = StateModel(4, num_task_slots=5, net_config=SMALL)

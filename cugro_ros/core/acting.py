@@ -64,8 +64,11 @@ def select_actions(
     steps: int = DEFAULT_ACT_STEPS,
     solver: str | Solver = DEFAULT_ACT_SOLVER,
     generator: torch.Generator | None = None,
+    task_ids: Tensor | int | None = None,
 ) -> Tensor:
-    """Batched SfBC acting: B states (B, state_dim) -> (B, action_dim), B*M candidates in one sampling pass."""
+    """Batched SfBC acting: B states (B, state_dim) -> (B, action_dim), B*M candidates in one sampling pass.
+
+    `task_ids`: the task condition of a task-conditioned behavior model (mu(a | s, k)); None otherwise."""
     if states_norm.ndim != 2 or states_norm.shape[1] != behavior.state_dim:
         raise ValueError(f"select_actions: states must be (B, {behavior.state_dim}), got {tuple(states_norm.shape)}")
     if num_candidates < 1:
@@ -76,7 +79,7 @@ def select_actions(
     b = states_norm.shape[0]
     with torch.no_grad():
         cand = behavior.sample(states_norm, steps=steps, solver=solver, generator=generator,
-                               num_per_state=num_candidates)                        # (B*M, A)
+                               num_per_state=num_candidates, task_ids=task_ids)     # (B*M, A)
         rep_states = states_norm.repeat_interleave(num_candidates, dim=0) if b > 1 else \
             states_norm.expand(num_candidates, -1)
         q = q_fn(rep_states, cand).reshape(b, num_candidates)                       # Q^k(s, a_m)
@@ -94,10 +97,11 @@ def select_action(
     steps: int = DEFAULT_ACT_STEPS,
     solver: str | Solver = DEFAULT_ACT_SOLVER,
     generator: torch.Generator | None = None,
+    task_ids: Tensor | int | None = None,
 ) -> Tensor:
     """One SfBC decision: a normalised state (state_dim,) -> a normalised action (action_dim,)."""
     if state_norm.ndim != 1:
         raise ValueError(f"select_action: state must be 1-D (state_dim,), got {tuple(state_norm.shape)}; "
                          "use select_actions for a batch")
     return select_actions(behavior, q_fn, state_norm[None], num_candidates, alpha, num_selected, deterministic,
-                          steps, solver, generator)[0]
+                          steps, solver, generator, task_ids)[0]

@@ -65,6 +65,9 @@ class GenerativeConfig:
     epochs: float | None = None  # paper: 600 passes over real + pseudo data (overrides `steps`)
     grad_clip: float = 1.0       # reference clips the gradient norm at 1.0; 0 = off
     train_on_final_task: bool = True  # state model only: False skips it on a sequence's known last task
+    # behavior model only: True learns mu(a | s, k), the task's one-hot beside the state (not the paper's
+    # mu(a | s)); pseudo actions of old task k and acting on task k condition on k. docs/learner.md.
+    task_conditioned: bool = False
 
 
 @dataclass
@@ -281,6 +284,8 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
         _check(g.steps >= 0, source, f"{name}.steps", "must be >= 0")
         _check(g.epochs is None or g.epochs > 0, source, f"{name}.epochs", "must be > 0 or null")
         _check(g.grad_clip >= 0, source, f"{name}.grad_clip", "must be >= 0 (0 = off)")
+    _check(not c.state.task_conditioned, source, "state.task_conditioned",
+           "is a behavior-model option (the state model is always conditioned on the task)")
     k = c.critic
     _check(k.hidden_dim >= 1, source, "critic.hidden_dim", "must be >= 1")
     _check(k.num_layers >= 1, source, "critic.num_layers", "must be >= 1")

@@ -305,10 +305,10 @@ def sample_states(ctx: DistContext, model: StateModel, task: int, n: int, steps:
 
 
 def sample_actions(ctx: DistContext, model: BehaviorModel, states: Tensor, steps: int, solver: str,
-                   generator: torch.Generator) -> Tensor:
+                   generator: torch.Generator, task_ids: Tensor | int | None = None) -> Tensor:
     """`model.sample(states, ...)` (one action per state), its rows split across the ranks."""
     if not ctx.active:
-        return model.sample(states, steps=steps, solver=solver, generator=generator)
+        return model.sample(states, steps=steps, solver=solver, generator=generator, task_ids=task_ids)
     with torch.no_grad():
-        return _solve_share(ctx, model.net, model.schedule, states, len(states), model.action_dim, solver, steps,
-                            generator)
+        return _solve_share(ctx, model.net, model.schedule, model.condition(states, task_ids), len(states),
+                            model.action_dim, solver, steps, generator)

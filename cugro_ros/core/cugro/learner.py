@@ -239,7 +239,8 @@ class CuGROLearner:
     def _build_models(self, state_dim: int, action_dim: int, with_state_model: bool) -> None:
         c = self.config
         self.state_dim, self.action_dim = state_dim, action_dim
-        self.behavior = BehaviorModel(state_dim, action_dim, c.behavior.net.to_net_config(), self._schedule())
+        self.behavior = BehaviorModel(state_dim, action_dim, c.behavior.net.to_net_config(), self._schedule(),
+                                      num_task_slots=c.max_tasks if c.behavior.task_conditioned else 0)
         self.state_model = (StateModel(state_dim, c.max_tasks, c.state.net.to_net_config(), self._schedule())
                             if with_state_model else None)
         self.critic = MultiHeadCritic(state_dim, action_dim, c.critic.hidden_dim, c.critic.num_layers, c.max_tasks)
@@ -477,7 +478,7 @@ class CuGROLearner:
         with torch.no_grad():
             for start in range(0, len(s_norm), c.batch_size):
                 a = sample_actions(self.dist, self.behavior, self._tensor(s_norm[start:start + c.batch_size]),
-                                   c.steps, c.solver, gen)
+                                   c.steps, c.solver, gen, self._behavior_task(task))
                 out.append(frame.action_norm(task).denormalize(_numpy(a)))
         return np.concatenate(out)
 
@@ -510,10 +511,16 @@ class CuGROLearner:
         replay["labels"] = self._q_labels(replay, self.critic, old_frame)
 
     # -- training phases --------------------------------------------------------------------------
-    def _fit_diffusion(self, model, c, phase: str, label: str, first: torch.Tensor, second: torch.Tensor,
-                       position: int):
-        """Train `model.loss(first, second)` (state model: states, task ids; behavior: states, actions) with
-        rank-sharded batches, seeded noise and DDP when distributed; returns the fit statistics."""
+    def _behavior_task(self, task: int | np.ndarray) -> torch.Tensor | int | None:
+        """The behavior model's task condition: the task id(s) if it is task-conditioned, else None."""
+        if not self.behavior.task_conditioned:
+            return None
+        return int(task) if isinstance(task, (int, np.integer)) else self._tensor(task, np.int64)
+
+    def _fit_diffusion(self, model, c, phase: str, label: str, data: tuple[torch.Tensor, ...], position: int):
+        """Train `model.loss(*data)` (state model: states, task ids; behavior: states, actions[, task ids])
+        with rank-sharded batches, seeded noise and DDP when distributed; returns the fit statistics."""
+        first = data[0]
         d = self.dist
         plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, f"{phase}.batch_size")
         sampler = IndexSampler(len(first), plan.per_rank, phase_seed(self.config.seed, position, f"{phase}/sampler"),
@@ -523,7 +530,7 @@ class CuGROLearner:
 
         def step():
             idx = sampler.next().to(self.device)
-            return run(lambda m: m.loss(first[idx], second[idx], generator=gen, shard=d.shard)), len(idx)
+            return run(lambda m: m.loss(*(x[idx] for x in data), generator=gen, shard=d.shard)), len(idx)
 
         model.train()
         fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(first), plan.global_batch), plan.lr,
@@ -544,7 +551,7 @@ class CuGROLearner:
                 tasks.append(replay["heads"][rows])
         x = self._tensor(np.concatenate(parts))
         ids = self._tensor(np.concatenate(tasks), np.int64)
-        fs = self._fit_diffusion(self.state_model, c, "state", "state model", x, ids, position)
+        fs = self._fit_diffusion(self.state_model, c, "state", "state model", (x, ids), position)
         self.state_model_tasks = position + 1
         stats.update(rows=int(len(x)), state_fit=fs.to_dict())
 
@@ -564,8 +571,11 @@ class CuGROLearner:
         c, position = self.config.behavior, progress.position
         s_raw, a_raw, tasks = self._policy_rows(dataset, progress)
         s_norm, a_norm = self.frame.normalize(s_raw, a_raw, tasks)
-        s, a = self._tensor(s_norm), self._tensor(a_norm)
-        fs = self._fit_diffusion(self.behavior, c, "behavior", "behavior model", s, a, position)
+        data = (self._tensor(s_norm), self._tensor(a_norm))
+        if self.behavior.task_conditioned:
+            data += (self._tensor(tasks, np.int64),)
+        fs = self._fit_diffusion(self.behavior, c, "behavior", "behavior model", data, position)
+        s = data[0]
         stats.update(rows=int(len(s)), real_rows=int(len(dataset)), behavior_fit=fs.to_dict())
 
     def _train_critic(self, dataset: Dataset, progress: TaskProgress, stats: dict[str, Any]) -> None:
@@ -659,7 +669,7 @@ class CuGROLearner:
             for start in range(0, len(s_norm), 1024):
                 s = self._tensor(s_norm[start:start + 1024])
                 cand = self.behavior.sample(s, steps=a_cfg.steps, solver=a_cfg.solver, generator=gen,
-                                            num_per_state=a_cfg.num_candidates)
+                                            num_per_state=a_cfg.num_candidates, task_ids=self._behavior_task(task))
                 q = self.critic(s.repeat_interleave(a_cfg.num_candidates, 0), cand, task).view(len(s), -1)
                 w = torch.softmax(a_cfg.alpha * q, dim=1)
                 out.append(_numpy((w * q).sum(dim=1)))
@@ -680,7 +690,7 @@ class CuGROLearner:
             return self.critic(states, actions, task)
 
         a = select_actions(self.behavior, q_fn, s, a_cfg.num_candidates, a_cfg.alpha, a_cfg.num_selected,
-                           deterministic, a_cfg.steps, a_cfg.solver, generator)
+                           deterministic, a_cfg.steps, a_cfg.solver, generator, self._behavior_task(task))
         raw = self.frame.action_norm(task).denormalize(_numpy(a))
         rec = self.records[task]
         return np.clip(raw, rec.action_low, rec.action_high)

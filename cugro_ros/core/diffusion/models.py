@@ -1,6 +1,8 @@
 """The two generative models of CuGRO, built on the diffusion pieces (schedule, network, loss, sampler).
 
-- `BehaviorModel`: mu_phi(a | s), a diffusion over actions conditioned on the state (not on the task).
+- `BehaviorModel`: mu_phi(a | s), a diffusion over actions conditioned on the state (not on the task, as
+  in the paper); with `num_task_slots > 0` it is mu_phi(a | s, k), conditioned on the state and a one-hot
+  task vector (the `behavior.task_conditioned` option, docs/learner.md).
 - `StateModel`: p_varphi(s | k), a diffusion over states conditioned on a one-hot task vector of a fixed
   size `num_task_slots` (the maximum number of tasks), so the condition size never changes as tasks
   arrive and a model can be initialised from the previous task's weights.
@@ -32,40 +34,79 @@ def _make_net(data_dim: int, cond_dim: int, net_config: NetConfig) -> DenseUNet:
     return DenseUNet(data_dim, cond_dim, cfg.widths, cfg.embed_dim, cfg.fourier_scale, cfg.fourier_features)
 
 
+def one_hot_tasks(task_ids: Tensor | int, num_task_slots: int, n: int, like: Tensor, who: str) -> Tensor:
+    """One-hot task vectors (n, num_task_slots) for task indices (n,) or one int (repeated n times)."""
+    ids = torch.as_tensor(task_ids, dtype=torch.long, device=like.device).reshape(-1)
+    if ids.numel() == 1 and n != 1:
+        ids = ids.expand(n)
+    if ids.numel() != n:
+        raise ValueError(f"{who}: {n} rows but {ids.numel()} task ids")
+    if n and (int(ids.min()) < 0 or int(ids.max()) >= num_task_slots):
+        raise ValueError(f"{who}: task ids must be in [0, {num_task_slots}), got [{int(ids.min())}, "
+                         f"{int(ids.max())}] (raise num_task_slots for more tasks)")
+    return F.one_hot(ids, num_task_slots).to(like.dtype)
+
+
 class BehaviorModel(nn.Module):
-    """mu_phi(a | s): actions (N, action_dim) given normalised states (N, state_dim)."""
+    """mu_phi(a | s): actions (N, action_dim) given normalised states (N, state_dim).
+
+    `num_task_slots > 0` makes it mu_phi(a | s, k): the network's condition is [s, one_hot(k)], and
+    `loss` / `sample` need the task ids.
+    """
 
     def __init__(self, state_dim: int, action_dim: int, net_config: NetConfig = None,
-                 schedule: VPSchedule | None = None) -> None:
+                 schedule: VPSchedule | None = None, num_task_slots: int = 0) -> None:
         super().__init__()
+        if num_task_slots < 0:
+            raise ValueError(f"BehaviorModel: num_task_slots must be >= 0, got {num_task_slots}")
         self.state_dim, self.action_dim = int(state_dim), int(action_dim)
+        self.num_task_slots = int(num_task_slots)
         self.schedule = schedule or VPSchedule()
-        self.net = _make_net(self.action_dim, self.state_dim, net_config)
+        self.net = _make_net(self.action_dim, self.state_dim + self.num_task_slots, net_config)
+
+    @property
+    def task_conditioned(self) -> bool:
+        return self.num_task_slots > 0
+
+    def condition(self, states: Tensor, task_ids: Tensor | int | None) -> Tensor:
+        """The network's condition for normalised states (N, state_dim): the states, or [states, one_hot(k)]."""
+        if not self.task_conditioned:
+            if task_ids is not None:
+                raise ValueError("BehaviorModel: task ids given to a model that is not task-conditioned")
+            return states
+        if task_ids is None:
+            raise ValueError("BehaviorModel: this model is task-conditioned (mu(a | s, k)): pass task_ids")
+        return torch.cat([states, one_hot_tasks(task_ids, self.num_task_slots, states.shape[0], states,
+                                                "BehaviorModel")], dim=1)
 
     def _check(self, name: str, x: Tensor, dim: int) -> None:
         if x.ndim != 2 or x.shape[1] != dim:
             raise ValueError(f"BehaviorModel: {name} must be (N, {dim}), got {tuple(x.shape)}")
 
-    def loss(self, states: Tensor, actions: Tensor, generator: torch.Generator | None = None,
-             shard: tuple[int, int] = (0, 1)) -> Tensor:
+    def loss(self, states: Tensor, actions: Tensor, task_ids: Tensor | None = None,
+             generator: torch.Generator | None = None, shard: tuple[int, int] = (0, 1)) -> Tensor:
         """DSM loss on this batch; `shard` = (rank, world_size) of a data-parallel global batch (see loss.py)."""
         self._check("states", states, self.state_dim)
         self._check("actions", actions, self.action_dim)
         if states.shape[0] != actions.shape[0]:
             raise ValueError(f"BehaviorModel.loss: {states.shape[0]} states but {actions.shape[0]} actions")
-        return noise_prediction_loss(self.net, self.schedule, actions, states, generator, shard)
+        return noise_prediction_loss(self.net, self.schedule, actions, self.condition(states, task_ids),
+                                     generator, shard)
 
     def sample(self, states: Tensor, steps: int = 15, solver: str | Solver = "dpmpp_2m",
-               generator: torch.Generator | None = None, num_per_state: int = 1, clip: bool = True) -> Tensor:
+               generator: torch.Generator | None = None, num_per_state: int = 1, clip: bool = True,
+               task_ids: Tensor | int | None = None) -> Tensor:
         """`num_per_state` actions per state, (B * num_per_state, action_dim); rows i*M .. i*M+M-1 belong to
-        state i. All candidates are solved together: one network call per solver step."""
+        state i. All candidates are solved together: one network call per solver step. `task_ids`: one per
+        state, or one int for all (task-conditioned models only)."""
         if states.ndim == 1:
             states = states[None]
         self._check("states", states, self.state_dim)
         if num_per_state < 1:
             raise ValueError(f"BehaviorModel.sample: num_per_state must be >= 1, got {num_per_state}")
         n = states.shape[0] * num_per_state
-        return sample(self.net, self.schedule, states, n, self.action_dim, solver, steps, generator, clip)
+        return sample(self.net, self.schedule, self.condition(states, task_ids), n, self.action_dim, solver,
+                      steps, generator, clip)
 
 
 class StateModel(nn.Module):
@@ -82,11 +123,8 @@ class StateModel(nn.Module):
 
     def task_condition(self, task_ids: Tensor | int) -> Tensor:
         """One-hot task vectors (N, num_task_slots) for task indices (N,) or a single int."""
-        ids = torch.as_tensor(task_ids, dtype=torch.long, device=self.net.out.weight.device).reshape(-1)
-        if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= self.num_task_slots):
-            raise ValueError(f"StateModel: task ids must be in [0, {self.num_task_slots}), got "
-                             f"[{int(ids.min())}, {int(ids.max())}] (raise num_task_slots for more tasks)")
-        return F.one_hot(ids, self.num_task_slots).to(self.net.out.weight.dtype)
+        ids = torch.as_tensor(task_ids).reshape(-1)
+        return one_hot_tasks(ids, self.num_task_slots, ids.numel(), self.net.out.weight, "StateModel")
 
     def loss(self, states: Tensor, task_ids: Tensor, generator: torch.Generator | None = None,
              shard: tuple[int, int] = (0, 1)) -> Tensor:
