@@ -11,13 +11,15 @@
               training the same modules further.
     state     train p(s | k) on real states of K (condition K) + pseudo states (condition k).
     behavior  train mu(a | s) on real (s, a) of K + the pseudo pairs, uniform over the union.
+              (`behavior.task_conditioned`: mu(a | s, k), each row with its task's one-hot; pseudo
+              actions of task k and acting on task k then condition on k. docs/learner.md.)
     relabel   (reference) redraw a_hat with the NEW behavior model and relabel with the old critic.
     critic    (Q^K(s, a) - G_tilde)^2 on D_K  +  lambda * sum_{k<K} mean (Q^k(s_hat, a_hat) - Q_old^k)^2;
               optional SfBC value iterations re-target head K and refit.
 
 Normalisation (see docs/learner.md, "Frames"): the state model always works in per-task min-max
-space (it is task-conditioned and generates task k's states in task k's box). The behavior model is
-NOT task-conditioned; by default (`normalization.policy_frame: global`) it and the critic see states
+space (it is task-conditioned and generates task k's states in task k's box). The paper's behavior
+model is NOT task-conditioned; by default (`normalization.policy_frame: global`) it and the critic see states
 and actions normalised with the union of all seen tasks' bounds, which grows when a task with a wider
 range arrives. The raw pseudo data is stored, so every consumer normalises it with the frame it was
 trained in: the frozen old models with the old frame, the new models with the new one. With

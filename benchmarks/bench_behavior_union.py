@@ -1,0 +1,138 @@
+"""Why one behavior model of several tasks learns the newest task poorly: a behavior-only study.
+
+    python benchmarks/bench_behavior_union.py runs/bench/cpu/oracle/task_02 \
+        --datasets runs/bench/datasets --variants plain,task --steps 30000 --eval-at 15000,30000
+
+Takes a trained checkpoint of task K (its critic, normalisers and policy frame stay as they are)
+and trains fresh behavior models on the real (s, a) of tasks 0..K (the union the oracle baseline
+trains on), then acts with each in place of the checkpoint's own behavior model and prints the
+normalised score on every task 0..K at each `--eval-at` step. Variants:
+
+- `plain`: mu(a | s), the paper's model (`behavior.task_conditioned: false`);
+- `task`:  mu(a | s, k), the task's one-hot beside the state (`behavior.task_conditioned: true`);
+- `newest`: mu(a | s) on task K's data alone (what `finetune` trains on), the single-task reference.
+
+Everything else is the checkpoint's config: widths, learning rate, batch size, gradient clip,
+acting sampler, episodes and seeds. Each variant starts from the same seed. One torch thread.
+
+    python benchmarks/bench_behavior_union.py runs/bench/cpu/oracle/task_02 --swap runs/bench/cpu/finetune/task_02
+
+`--swap OTHER` trains nothing: it scores task K with the four pairings of the two checkpoints' behavior
+models and critics (both must know task K and share the policy frame), which tells whether a
+method's weak score on task K comes from its behavior model or from its critic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from cugro_ros.core.cugro.policy import CuGROPolicy  # noqa: E402
+from cugro_ros.core.data.mcap_io import read_dataset  # noqa: E402
+from cugro_ros.core.diffusion.models import BehaviorModel  # noqa: E402
+from cugro_ros.core.evaluation.episodes import evaluate_policy  # noqa: E402
+
+VARIANTS = ("plain", "task", "newest")
+
+
+def union_rows(policy: CuGROPolicy, files: list[pathlib.Path], tasks: list[int]):
+    """Normalised (states, actions) and task ids of the real data of `tasks`, in the checkpoint's frame."""
+    learner = policy.learner
+    states, actions, ids = [], [], []
+    for k in tasks:
+        d = read_dataset(files[k])
+        if d.spec.to_dict() != policy.tasks[k].to_dict():
+            raise SystemExit(f"{files[k]}: task {d.spec} is not the checkpoint's task {k} ({policy.tasks[k]})")
+        states.append(d.obs)
+        actions.append(d.actions)
+        ids.append(np.full(len(d), k, dtype=np.int64))
+    s, a = learner.frame.normalize(np.concatenate(states), np.concatenate(actions), np.concatenate(ids))
+    return (torch.as_tensor(s, dtype=torch.float32), torch.as_tensor(a, dtype=torch.float32),
+            torch.as_tensor(np.concatenate(ids)))
+
+
+def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: int, eval_at: set[int],
+          episodes: int) -> None:
+    learner = policy.learner
+    cfg = learner.config
+    newest = policy.num_tasks - 1
+    s, a, ids = union_rows(policy, files, [newest] if variant == "newest" else list(range(policy.num_tasks)))
+    slots = cfg.max_tasks if variant == "task" else 0
+    torch.manual_seed(cfg.seed)
+    model = BehaviorModel(learner.state_dim, learner.action_dim, cfg.behavior.net.to_net_config(),
+                          learner.behavior.schedule, num_task_slots=slots)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.behavior.lr)
+    g = torch.Generator().manual_seed(cfg.seed)
+    print(f"[{variant}] {len(s)} rows, {sum(p.numel() for p in model.parameters())} parameters", flush=True)
+    start, window = time.perf_counter(), []
+    for step in range(1, steps + 1):
+        idx = torch.randint(0, len(s), (cfg.behavior.batch_size,), generator=g)
+        loss = model.loss(s[idx], a[idx], ids[idx] if slots else None, generator=g)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.behavior.grad_clip)
+        opt.step()
+        window.append(float(loss.detach()))
+        if step in eval_at:
+            model.eval()
+            learner.behavior = model
+            scores = evaluate_policy(policy, episodes, cfg.evaluation.seed)["scores"]
+            model.train()
+            print(f"[{variant}] step {step:6d}  loss {np.mean(window[-1000:]):.4f}  scores "
+                  + " ".join(f"{x:.3f}" for x in scores) + f"  mean {np.mean(scores):.3f}  "
+                  f"({time.perf_counter() - start:.0f} s)", flush=True)
+
+
+def swap(first: pathlib.Path, second: pathlib.Path, episodes: int) -> None:
+    a, b = CuGROPolicy.from_checkpoint(first), CuGROPolicy.from_checkpoint(second)
+    k = a.num_tasks - 1
+    if b.num_tasks <= k or a.learner.frame.to_dict() != b.learner.frame.to_dict():
+        raise SystemExit(f"{second}: must know task {k} and share {first}'s policy frame")
+    seed = a.learner.config.evaluation.seed
+    for beh_name, beh in ((first, a), (second, b)):
+        for critic_name, critic in ((first, a), (second, b)):
+            policy = CuGROPolicy.from_checkpoint(first)
+            policy.learner.behavior, policy.learner.critic = beh.learner.behavior, critic.learner.critic
+            score = evaluate_policy(policy, episodes, seed, tasks=[k])["scores"][0]
+            print(f"task {k}: behavior of {beh_name}, critic of {critic_name}: {score:.3f}", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("checkpoint", type=pathlib.Path, help="a complete task_NN checkpoint (its critic is used)")
+    ap.add_argument("--datasets", type=pathlib.Path, help="the dataset files of tasks 0..K")
+    ap.add_argument("--swap", type=pathlib.Path, help="another checkpoint of task K: score the 4 pairings")
+    ap.add_argument("--variants", default="plain,task", help=f"comma-separated: {', '.join(VARIANTS)}")
+    ap.add_argument("--steps", type=int, default=30000)
+    ap.add_argument("--eval-at", default="15000,30000")
+    ap.add_argument("--episodes", type=int, default=10)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    if args.swap:
+        return swap(args.checkpoint, args.swap, args.episodes)
+    if args.datasets is None:
+        raise SystemExit("--datasets DIR is needed (or --swap CKPT)")
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    for v in variants:
+        if v not in VARIANTS:
+            raise SystemExit(f"unknown variant {v!r}; known: {', '.join(VARIANTS)}")
+    files = sorted(args.datasets.glob("*.mcap"))
+    for v in variants:
+        policy = CuGROPolicy.from_checkpoint(args.checkpoint)
+        if len(files) < policy.num_tasks:
+            raise SystemExit(f"{args.datasets}: {len(files)} dataset files, the checkpoint knows "
+                             f"{policy.num_tasks} tasks")
+        study(policy, files, v, args.steps, {int(x) for x in args.eval_at.split(",")}, args.episodes)
+
+
+if __name__ == "__main__":
+    main()
