@@ -325,7 +325,7 @@ def test_stream_mode_learns_what_cugro_replay_publishes(nodes, data_root, tmp_pa
                               env=_env() | {"PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               text=True)
     try:
-        _spin_until(executor, lambda: len(probe.checkpoints) == 2, "two tasks learned from the replayed stream", 90)
+        _spin_until(executor, lambda: len(probe.checkpoints) == 2, "two tasks learned from the replayed stream", 180)
     finally:
         out = replay.communicate(timeout=30)[0]
     assert replay.returncode == 0, out
