@@ -16,11 +16,12 @@ class BadValue(ValueError):
 
 
 class Racer(Node):
-    """Its timer shuts the context down (what rclpy's SIGTERM handler does) and then publishes."""
+    """Its timer shuts the context down (what rclpy's SIGTERM handler does) and then publishes, or fails
+    as a message take interrupted by the signal does (`take`), or fails with the context still ok."""
 
-    def __init__(self, shutdown_first: bool = True):
+    def __init__(self, shutdown_first: bool = True, race: str = "publish"):
         super().__init__("racer")
-        self.shutdown_first = shutdown_first
+        self.shutdown_first, self.race = shutdown_first, race
         self.pub = self.create_publisher(String, "race", 10)
         self.create_timer(0.01, self._tick)
         self.events: list[str] = []
@@ -28,6 +29,8 @@ class Racer(Node):
     def _tick(self) -> None:
         if self.shutdown_first:
             rclpy.shutdown()
+            if self.race == "take":   # what take_message raised when SIGINT landed in it (pipeline test, CI)
+                raise RuntimeError("Unable to convert call argument '0' to Python object")
             self.pub.publish(String(data="late"))  # RCLError: publisher's context is invalid
         else:
             raise RCLError("a real failure while the context is fine")
@@ -48,6 +51,11 @@ def test_the_publish_after_shutdown_race_is_a_clean_stop_and_steps_run_in_order(
                            exit_code=lambda node: 7 if node is nodes[0] else 8)
     assert code == 7
     assert nodes[0].events == ["before", "destroy"]
+    assert not rclpy.ok()
+
+
+def test_a_runtime_error_from_a_take_after_shutdown_is_a_clean_stop():
+    assert common.run_node("racer", lambda: Racer(race="take"), (BadValue,), 3) == 0
     assert not rclpy.ok()
 
 

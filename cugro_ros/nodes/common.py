@@ -18,7 +18,6 @@ import rclpy
 import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -161,9 +160,12 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
     `keep_spinning(node)`: spin_once (0.1 s) while it and rclpy.ok() hold instead of executor.spin().
     A `config_errors` exception (a bad value given at start: -p / --params-file) is reported on stderr as
     "<name>: <error_label>: <message>", without a traceback, and gives `error_exit_code`.
-    Shutdown race: on SIGTERM rclpy's handler shuts the context down, possibly while a callback is
-    publishing; the RCLError/InvalidHandle ("context is invalid") that then escapes spin() is part of
-    shutdown once the context is no longer ok: logged at debug level, exit as after a clean stop.
+    Shutdown race: on SIGINT/SIGTERM rclpy's handler shuts the context down, possibly while a callback is
+    publishing (RCLError/InvalidHandle: "context is invalid") or while the executor takes a message
+    (pybind's RuntimeError "Unable to convert call argument '0' to Python object", seen under load).
+    A RuntimeError (RCLError and InvalidHandle are ones) that escapes spin() once the context is no
+    longer ok is part of shutdown: logged at debug level, exit as after a clean stop. While the
+    context is ok it propagates.
     `before_destroy(node)` runs before node.destroy_node(); `exit_code(node)` gives the code after a stop
     (default 0).
     """
@@ -183,7 +185,7 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
     except config_errors as exc:
         print(f"{name}: {error_label}: {exc}", file=sys.stderr)
         return error_exit_code
-    except (RCLError, InvalidHandle) as exc:
+    except RuntimeError as exc:
         if rclpy.ok():
             raise
         rclpy.logging.get_logger(name).debug(f"{type(exc).__name__} while the context shut down: {exc}")
