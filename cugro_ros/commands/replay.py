@@ -25,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor on the recorded timing (default 1)")
     parser.add_argument("--remap", action="append", default=[], metavar="FROM:=TO", help="publish topic FROM on TO")
     parser.add_argument("--wait-subscribers", type=int, default=1, metavar="N",
-                        help="wait for N subscribers on the transition topic before starting (default 1; 0: none)")
+                        help="wait for N subscribers on the transition and the task topic before starting "
+                        "(default 1; 0: none)")
     parser.add_argument("--wait-timeout", type=float, default=10.0, help="seconds to wait for them (then go on)")
     parser.add_argument("--settle", type=float, default=0.5, help="seconds to wait after the subscribers matched")
     parser.add_argument("--ack-batch", type=int, default=500, help="--fast: messages between waits for acks")
@@ -81,17 +82,23 @@ class _Replayer:
             self.reliable[topic] = qos.reliability == ReliabilityPolicy.RELIABLE
         return self.publishers[topic]
 
-    def wait_for_subscribers(self, pub, topic: str) -> None:
+    def wait_for_subscribers(self, pubs: dict[str, object]) -> None:
+        """Until every publisher in `pubs` (topic -> publisher) has --wait-subscribers matched subscribers.
+
+        Both topics count: a task message sent before its subscriber matched is lost for a fast replay of
+        several files (the latched depth-1 task topic then delivers only the newest task on match).
+        """
         want = self.args.wait_subscribers
         if want <= 0:
             return
         deadline = time.monotonic() + self.args.wait_timeout
-        while pub.get_subscription_count() < want:
-            if time.monotonic() > deadline:
-                print(f"cugro replay: only {pub.get_subscription_count()} of {want} subscriber(s) on {topic} after "
-                      f"{self.args.wait_timeout:g} s; replaying anyway", file=sys.stderr)
-                return
-            time.sleep(0.02)
+        for topic, pub in pubs.items():
+            while pub.get_subscription_count() < want:
+                if time.monotonic() > deadline:
+                    print(f"cugro replay: only {pub.get_subscription_count()} of {want} subscriber(s) on {topic} "
+                          f"after {self.args.wait_timeout:g} s; replaying anyway", file=sys.stderr)
+                    return
+                time.sleep(0.02)
         # Our side sees the match before the subscriber's side does; what is sent in between is
         # only repaired after the next heartbeat (seconds). A short settle avoids that stall.
         time.sleep(self.args.settle)
@@ -119,7 +126,8 @@ class _Replayer:
             tr_pub = self.publisher(tr.topic, msg_defs.FLOAT64_MULTI_ARRAY,
                                     parse_qos_yaml(tr.metadata.get("offered_qos_profiles", "")))
             if first:
-                self.wait_for_subscribers(tr_pub, self.remap.get(tr.topic, tr.topic))
+                self.wait_for_subscribers({self.remap.get(tr.topic, tr.topic): tr_pub,
+                                           self.remap.get(task.topic, task.topic): task_pub})
             tasks = f.read_messages(task.id)
             t0 = min([t for t, _ in tasks[:1]] + [f.statistics.message_start_time]) if f.statistics else None
             clock0 = time.monotonic()
