@@ -513,11 +513,9 @@ class CuGROLearner:
         replay["labels"] = self._q_labels(replay, self.critic, old_frame)
 
     # -- training phases --------------------------------------------------------------------------
-    def _behavior_task(self, task: int | np.ndarray) -> torch.Tensor | int | None:
-        """The behavior model's task condition: the task id(s) if it is task-conditioned, else None."""
-        if not self.behavior.task_conditioned:
-            return None
-        return int(task) if isinstance(task, (int, np.integer)) else self._tensor(task, np.int64)
+    def _behavior_task(self, task: int) -> int | None:
+        """The behavior model's condition when sampling for one task: `task` if it is task-conditioned."""
+        return int(task) if self.behavior.task_conditioned else None
 
     def _fit_diffusion(self, model, c, phase: str, label: str, data: tuple[torch.Tensor, ...], position: int):
         """Train `model.loss(*data)` (state model: states, task ids; behavior: states, actions[, task ids])
@@ -577,8 +575,7 @@ class CuGROLearner:
         if self.behavior.task_conditioned:
             data += (self._tensor(tasks, np.int64),)
         fs = self._fit_diffusion(self.behavior, c, "behavior", "behavior model", data, position)
-        s = data[0]
-        stats.update(rows=int(len(s)), real_rows=int(len(dataset)), behavior_fit=fs.to_dict())
+        stats.update(rows=int(len(data[0])), real_rows=int(len(dataset)), behavior_fit=fs.to_dict())
 
     def _train_critic(self, dataset: Dataset, progress: TaskProgress, stats: dict[str, Any]) -> None:
         c, position, seed = self.config.critic, progress.position, self.config.seed
