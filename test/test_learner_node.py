@@ -31,7 +31,7 @@ from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.data import read_dataset, write_dataset
 from cugro_ros.core.tasks import reference_tasks
 from cugro_ros.nodes import common
-from cugro_ros.nodes.learner import ANNOUNCEMENT_QOS, LearnerNode
+from cugro_ros.nodes.learner import LearnerNode
 from cugro_ros.nodes.paths import PathRefused, finished_dataset
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -90,7 +90,7 @@ class Probe(Node):
         self.checkpoints: list[dict] = []
         self.progress: list[tuple[float, dict]] = []
         self.create_subscription(String, common.CHECKPOINT_TOPIC, lambda m: self.checkpoints.append(json.loads(m.data)),
-                                 ANNOUNCEMENT_QOS)
+                                 common.ANNOUNCEMENT_QOS)
         self.create_subscription(String, "learner/progress",
                                  lambda m: self.progress.append((time.monotonic(), json.loads(m.data))), 50)
         self.cancel = self.create_client(Trigger, "learner/cancel")

@@ -24,7 +24,7 @@ from cugro_ros.core.cugro.rollouts import scripted_dataset
 from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.tasks import reference_tasks
 from cugro_ros.nodes import common
-from cugro_ros.nodes.policy import ANNOUNCEMENT_QOS, PolicyNode
+from cugro_ros.nodes.policy import PolicyNode
 
 SEED = 3
 TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
@@ -55,7 +55,7 @@ class Probe(Node):
         self.create_subscription(Float64MultiArray, common.ACTION_TOPIC,
                                  lambda m: self.actions.append(np.array(m.data)), common.CONTROL_QOS)
         self.create_subscription(String, "policy/active", lambda m: self.active.append(json.loads(m.data)),
-                                 ANNOUNCEMENT_QOS)
+                                 common.ANNOUNCEMENT_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg):

@@ -68,7 +68,6 @@ LEDGER_FORMAT = "cugro-learner-state"
 POLL_PERIOD_S = 0.05
 REQUEST_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST)
-ANNOUNCEMENT_QOS = common.ANNOUNCEMENT_QOS  # the dataset announcements
 
 
 class ConfigError(ValueError):
@@ -271,7 +270,7 @@ class LearnerNode(Node):
         self._checkpoint_pub = self.create_publisher(String, common.CHECKPOINT_TOPIC, common.LATCHED_QOS)
         self._progress_pub = self.create_publisher(String, PROGRESS_TOPIC, 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(String, common.DATASET_TOPIC, self._on_dataset, ANNOUNCEMENT_QOS)
+        self.create_subscription(String, common.DATASET_TOPIC, self._on_dataset, common.ANNOUNCEMENT_QOS)
         self.create_subscription(String, LEARN_TOPIC, self._on_learn_request, REQUEST_QOS)
         self.create_service(Trigger, "~/cancel", self._on_cancel)
         self._stream: deque[tuple[int, bytes, int]] = deque()

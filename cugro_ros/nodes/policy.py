@@ -53,7 +53,6 @@ from cugro_ros.nodes.paths import PathRefused, check_complete_checkpoint, comple
 ACTIVE_TOPIC = "~/active"
 REJECT_REASONS = ("wrong_length", "not_finite", "unknown_task", "no_task", "no_policy")
 POLL_PERIOD_S = 0.02
-ANNOUNCEMENT_QOS = common.ANNOUNCEMENT_QOS  # the checkpoint announcements
 
 
 class ConfigError(ValueError):
@@ -180,7 +179,7 @@ class PolicyNode(Node):
         self._decision_pub = (self.create_publisher(Float64, "~/decision_time", 100)
                               if self._params.publish_decision_time else None)
         self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS)
-        self.create_subscription(String, common.CHECKPOINT_TOPIC, self._on_checkpoint, ANNOUNCEMENT_QOS)
+        self.create_subscription(String, common.CHECKPOINT_TOPIC, self._on_checkpoint, common.ANNOUNCEMENT_QOS)
         self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.OBSERVATION_QOS)
         self.create_service(SetBool, "~/hold", self._on_hold)
         self.create_timer(POLL_PERIOD_S, self._on_poll)
