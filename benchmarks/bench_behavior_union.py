@@ -98,11 +98,11 @@ def swap(first: pathlib.Path, second: pathlib.Path, episodes: int) -> None:
     if b.num_tasks <= k or a.learner.frame.to_dict() != b.learner.frame.to_dict():
         raise SystemExit(f"{second}: must know task {k} and share {first}'s policy frame")
     seed = a.learner.config.evaluation.seed
-    for beh_name, beh in ((first, a), (second, b)):
-        for critic_name, critic in ((first, a), (second, b)):
-            policy = CuGROPolicy.from_checkpoint(first)
-            policy.learner.behavior, policy.learner.critic = beh.learner.behavior, critic.learner.critic
-            score = evaluate_policy(policy, episodes, seed, tasks=[k])["scores"][0]
+    models = {name: (p.learner.behavior, p.learner.critic) for name, p in ((first, a), (second, b))}
+    for beh_name in models:
+        for critic_name in models:   # acting goes through `a` (its frame and records), with the pair swapped in
+            a.learner.behavior, a.learner.critic = models[beh_name][0], models[critic_name][1]
+            score = evaluate_policy(a, episodes, seed, tasks=[k])["scores"][0]
             print(f"task {k}: behavior of {beh_name}, critic of {critic_name}: {score:.3f}", flush=True)
 
 
