@@ -431,14 +431,18 @@ class PipelineRun(Node):
         path = str(announcement["path"])
         manifest = json.loads((Path(path) / "manifest.json").read_text())
         references = [(float(t["random_return"]), float(t["behavior_return"])) for t in manifest["tasks"]]
-        self.call(self.hold_client, SetBool.Request(data=True), "holding policy reloads")
 
         def active() -> str:
             return self.policy_active[-1].get("checkpoint", "") if self.policy_active else ""
 
+        # Let the announcement load first, then hold: holding first would park an announcement that the
+        # policy node had not yet received, and the row would be served through the parameter fallback.
         try:
             self.wait_for(lambda: active() == path, f"the policy node to serve {path}", 10.0)
-        except PipelineError:   # a newer one was in service already, or the announcement was held: load it
+        except PipelineError:
+            pass
+        self.call(self.hold_client, SetBool.Request(data=True), "holding policy reloads")
+        if active() != path:   # a newer one came in service first, or the load failed: load this one by name
             self.set_param(self.policy_params, "checkpoint", path)
             self.wait_for(lambda: active() == path, f"the policy node to serve {path}", 60.0)
         served = self.policy_active[-1]
