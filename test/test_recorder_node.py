@@ -318,6 +318,7 @@ class Driver(Node):
                                  lambda m: self.transitions.append(common.parse_transition(m)[1]), common.STREAM_QOS)
         self.create_subscription(String, common.TASK_TOPIC, self._on_task, ANNOUNCE_QOS)
         self._unanswered = False
+        self.create_timer(0.01, self._act)   # retries an answer held back until `action` was matched
 
     def _on_task(self, msg: String) -> None:
         self.tasks.append(TaskSpec.from_json(msg.data))
@@ -333,7 +334,9 @@ class Driver(Node):
         self._act()
 
     def _act(self) -> None:
-        if self.budget > 0 and self._unanswered:
+        # Published before the simulator's `action` subscription matched, the action would be lost
+        # (volatile) and lockstep would stall: wait for the match, as the collector node does.
+        if self.budget > 0 and self._unanswered and self.action_pub.get_subscription_count() > 0:
             self.budget -= 1
             self._unanswered = False
             self.action_pub.publish(common.array_msg(self.rng.uniform(-1.0, 1.0, 3)))
@@ -360,7 +363,11 @@ def test_simulator_to_recorder_end_to_end(rclpy_context, tmp_path: Path):
     def spin_until(condition, what: str, timeout: float = 15.0) -> None:
         deadline = time.monotonic() + timeout
         while not condition():
-            assert time.monotonic() < deadline, f"timed out waiting for {what}; recorder {recorder.stats()}"
+            assert time.monotonic() < deadline, (
+                f"timed out waiting for {what}; recorder {recorder.stats()}; driver: "
+                f"{len(driver.transitions)} transitions, budget {driver.budget}, unanswered "
+                f"{driver._unanswered}, action readers {driver.action_pub.get_subscription_count()}; "
+                f"simulator phase {sim._phase}")
             executor.spin_once(timeout_sec=0.01)
 
     steps = (90, 60)
