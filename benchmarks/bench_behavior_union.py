@@ -19,7 +19,8 @@ acting sampler, episodes and seeds. Each variant starts from the same seed. One 
 
 `--swap OTHER` trains nothing: it scores task K with the four pairings of the two checkpoints' behavior
 models and critics (both must know task K and share the policy frame), which tells whether a
-method's weak score on task K comes from its behavior model or from its critic.
+method's weak score on task K comes from its behavior model or from its critic; `--task J` scores an
+older task J instead (where a method forgot it).
 """
 
 from __future__ import annotations
@@ -92,9 +93,11 @@ def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: i
                   f"({time.perf_counter() - start:.0f} s)", flush=True)
 
 
-def swap(first: pathlib.Path, second: pathlib.Path, episodes: int) -> None:
+def swap(first: pathlib.Path, second: pathlib.Path, episodes: int, task: int | None = None) -> None:
     a, b = CuGROPolicy.from_checkpoint(first), CuGROPolicy.from_checkpoint(second)
-    k = a.num_tasks - 1
+    k = a.num_tasks - 1 if task is None else task
+    if not 0 <= k < a.num_tasks:
+        raise SystemExit(f"{first}: knows tasks 0..{a.num_tasks - 1}, not task {k}")
     if b.num_tasks <= k or a.learner.frame.to_dict() != b.learner.frame.to_dict():
         raise SystemExit(f"{second}: must know task {k} and share {first}'s policy frame")
     seed = a.learner.config.evaluation.seed
@@ -111,6 +114,7 @@ def main() -> None:
     ap.add_argument("checkpoint", type=pathlib.Path, help="a complete task_NN checkpoint (its critic is used)")
     ap.add_argument("--datasets", type=pathlib.Path, help="the dataset files of tasks 0..K")
     ap.add_argument("--swap", type=pathlib.Path, help="another checkpoint of task K: score the 4 pairings")
+    ap.add_argument("--task", type=int, help="with --swap: the task to score (default: the newest)")
     ap.add_argument("--variants", default="plain,task", help=f"comma-separated: {', '.join(VARIANTS)}")
     ap.add_argument("--steps", type=int, default=30000)
     ap.add_argument("--eval-at", default="15000,30000")
@@ -118,7 +122,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     if args.swap:
-        return swap(args.checkpoint, args.swap, args.episodes)
+        return swap(args.checkpoint, args.swap, args.episodes, args.task)
     if args.datasets is None:
         raise SystemExit("--datasets DIR is needed (or --swap CKPT)")
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
