@@ -13,7 +13,7 @@ from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.learner import CuGROLearner
 from cugro_ros.core.cugro.policy import CuGROPolicy, UnknownTaskError
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer, completed_checkpoints, latest_checkpoint
+from cugro_ros.core.cugro.trainer import ContinualTrainer, completed_checkpoints, config_differences, latest_checkpoint
 from cugro_ros.core.tasks import reference_tasks
 
 torch.set_num_threads(1)
@@ -176,3 +176,15 @@ def test_resume_refuses_another_config_method_or_dataset(trained, datasets):
     # settings that do not change what is learned may differ (already complete: nothing retrained)
     paths = ContinualTrainer(load_config("test", {"log_every": 3, "acting.steps": 2}), "cugro", out).run(datasets)
     assert [p.name for p in paths] == ["task_00", "task_01"]
+
+
+def test_config_differences_ignores_steps_only_where_both_use_the_same_epochs():
+    a = load_config("test", {"behavior.epochs": 5.0, "behavior.steps": 7}).to_dict()
+    b = load_config("test", {"behavior.epochs": 5.0, "behavior.steps": 9}).to_dict()
+    assert config_differences(a, b) == []                            # steps is moot under epochs
+    c = load_config("test", {"behavior.epochs": 6.0, "behavior.steps": 9}).to_dict()
+    assert config_differences(a, c) == ["behavior.epochs", "behavior.steps"]
+    d = load_config("test", {"critic.steps": 3}).to_dict()            # no epochs: steps counts
+    assert config_differences(load_config("test").to_dict(), d) == ["critic.steps"]
+    e = load_config("test", {"behavior.epochs": 5.0, "replay.steps": 3}).to_dict()
+    assert config_differences(a, e) == ["replay.steps"]              # replay has no epochs

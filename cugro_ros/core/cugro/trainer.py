@@ -66,10 +66,13 @@ def latest_checkpoint(out_dir: str | Path) -> Path:
 
 
 def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ and change what is learned (`steps` is moot where both set `epochs`)."""
     keys = []
     for key in sorted(set(a) | set(b)):
         dotted = f"{prefix}{key}"
         if dotted in _RESUME_FREE:
+            continue
+        if key == "steps" and a.get("epochs") is not None and a.get("epochs") == b.get("epochs"):
             continue
         va, vb = a.get(key), b.get(key)
         if isinstance(va, dict) and isinstance(vb, dict):
