@@ -11,7 +11,10 @@ behavior:
   net: {widths: [256, 128, 64], embed_dim: 64, fourier_features: 64, fourier_scale: 30.0}
   lr: 3.0e-4
   batch_size: 256
-  steps: 15000
+  # Passes over real + pseudo rows, as the paper sizes it (600 there): 11.7k steps on the first
+  # 25k-row task, 47k on the fourth (25k real + 3 x 25k pseudo). A fixed 15k steps per task gave
+  # the later tasks' union ever fewer passes (docs/learner.md, "Sizing the behavior model").
+  epochs: 120
   grad_clip: 1.0
   # mu(a | s, k) instead of the paper's mu(a | s): on HalfCheetah-Vel the observation does not tell the
   # tasks apart, and an unconditioned model of the union learned each new task poorly at this budget
