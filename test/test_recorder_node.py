@@ -322,7 +322,11 @@ class Driver(Node):
 
     def _on_task(self, msg: String) -> None:
         self.tasks.append(TaskSpec.from_json(msg.data))
-        self._unanswered = False  # the previous task's pending observation is void after a switch
+        # After a switch the pending observation was the old task's (the simulator publishes the new
+        # spec, settles, then observes). The first spec and the first observation are both latched
+        # replays and may be taken in either order: keep that observation, as the collector does.
+        if len(self.tasks) > 1:
+            self._unanswered = False
 
     def _on_obs(self, msg: Float64MultiArray) -> None:
         self._unanswered = True
