@@ -318,7 +318,8 @@ class Driver(Node):
                                  lambda m: self.transitions.append(common.parse_transition(m)[1]), common.STREAM_QOS)
         self.create_subscription(String, common.TASK_TOPIC, self._on_task, ANNOUNCE_QOS)
         self._unanswered = False
-        self.create_timer(0.01, self._act)   # retries an answer held back until `action` was matched
+        # Answers an observation held back for want of budget or of a matched `action` reader.
+        self.create_timer(0.01, self._act)
 
     def _on_task(self, msg: String) -> None:
         self.tasks.append(TaskSpec.from_json(msg.data))
@@ -333,9 +334,7 @@ class Driver(Node):
         self._act()
 
     def add_budget(self, n: int) -> None:
-        # The latched observation may have arrived before the budget: answer it now, or lockstep stalls.
-        self.budget += n
-        self._act()
+        self.budget += n   # an observation that arrived before the budget is answered by the timer
 
     def _act(self) -> None:
         # Published before the simulator's `action` subscription matched, the action would be lost
