@@ -11,7 +11,9 @@ announcement, so a path taken from a message is accepted only if
 3. it is a finished dataset file (`finished_dataset`: an `.mcap` file whose writer finished it, with
    its summary and `cugro_dataset` record) or a complete checkpoint directory
    (`complete_checkpoint`: a `manifest.json` of kind `complete`, not a phase checkpoint
-   `task_NN.partial/` or a hidden temp directory).
+   `task_NN.partial/` or a hidden temp directory) whose manifest names only plain file names inside
+   the directory (`manifest_escape` otherwise: an absolute path, a `..` component or a symlink that
+   leaves it; the rule is `core.cugro.checkpoint.manifest_file`, which every loader applies too).
 
 Every refusal is a `PathRefused` whose `reason` is one of REASONS (for counting) and whose message
 names the path and the rule. ROS-free. Parameters (set by the operator) are not confined, messages are.
@@ -27,7 +29,7 @@ from pathlib import Path
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
 
 REASONS = ("malformed", "dotdot", "no_root", "outside_root", "symlink_escape", "missing", "unfinished",
-           "not_dataset", "not_checkpoint")
+           "not_dataset", "not_checkpoint", "manifest_escape")
 
 
 class PathRefused(ValueError):
@@ -119,4 +121,16 @@ def check_complete_checkpoint(resolved: Path, shown: str | None = None) -> Path:
     if data.get("kind") != "complete":
         raise PathRefused(f"checkpoint '{shown}' is of kind {data.get('kind')!r}, not a complete checkpoint",
                           "unfinished")
+    files = data.get("files")
+    if not isinstance(files, dict):
+        raise PathRefused(f"checkpoint '{shown}': manifest.json has no 'files' table", "not_checkpoint")
+    # Confining the directory is not enough: its manifest could name a file anywhere. (Imported here,
+    # like dataset_spec's reader, so that importing this module does not pull in torch.)
+    from cugro_ros.core.cugro.checkpoint import CheckpointError, manifest_file
+
+    for name, entry in files.items():
+        try:
+            manifest_file(resolved, name, entry)
+        except CheckpointError as exc:
+            raise PathRefused(f"checkpoint '{shown}' refused: {exc}", "manifest_escape") from None
     return resolved

@@ -13,7 +13,9 @@ A checkpoint is a directory:
 `write_checkpoint` writes everything into a hidden temp directory next to the target and renames it
 into place, so a crash leaves either the previous checkpoint or the new one, never half of one.
 `read_checkpoint` refuses a wrong format/version, a missing file or a tensor whose shape differs
-from the manifest, with a `CheckpointError` naming the path.
+from the manifest, with a `CheckpointError` naming the path. Every file the manifest names must be a
+plain file name inside the checkpoint directory (`manifest_file`): a manifest cannot make a loader
+open a file elsewhere, by `..`, an absolute path or a symlink that leaves the directory.
 """
 
 from __future__ import annotations
@@ -100,6 +102,38 @@ def write_checkpoint(path: str | os.PathLike, manifest: dict[str, Any], weights:
     return path
 
 
+def manifest_file(path: str | os.PathLike, name: str, entry: Any) -> Path:
+    """The file of the manifest's `files[name]` entry, inside the checkpoint directory `path`.
+
+    A manifest is data from whoever wrote the directory, and the directory may have passed a path
+    confinement check (nodes/paths.py): so the file must be a plain file name (no directory part, no
+    `..`, not absolute, no NUL, not empty) that still lies in `path` once symlinks are resolved.
+    Raises CheckpointError naming the checkpoint, the entry and the rule; does not check existence.
+    """
+    path = Path(path)
+    file = entry.get("file") if isinstance(entry, dict) else None
+    where = f"checkpoint {path}: manifest entry files[{name!r}] = {file!r}"
+    if not isinstance(file, str) or not file or "\x00" in file:
+        raise CheckpointError(f"{where} is not a non-empty file name without NUL characters")
+    given = Path(file)
+    if given.is_absolute():
+        raise CheckpointError(f"{where} is an absolute path: a manifest may only name files in its directory")
+    if ".." in given.parts:
+        raise CheckpointError(f"{where} contains '..': a manifest may only name files in its directory")
+    if len(given.parts) != 1:     # also "." (no parts): the directory itself
+        raise CheckpointError(f"{where} is not a plain file name: a manifest may only name files in its directory")
+    joined = path / file
+    # A symlinked weight file (or a dangling one) pointing outside would be opened by the loader.
+    try:
+        resolved, inside = joined.resolve(), path.resolve()
+    except (OSError, RuntimeError) as exc:    # a symlink loop
+        raise CheckpointError(f"{where} cannot be resolved: {exc}") from None
+    if not resolved.is_relative_to(inside):
+        raise CheckpointError(f"{where} resolves to '{resolved}' through a symlink that leaves the checkpoint "
+                              "directory")
+    return joined
+
+
 def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     if not path.is_dir():
@@ -119,6 +153,9 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
                               f"supported (this build reads version {VERSION})")
     if not isinstance(manifest.get("files"), dict):
         raise CheckpointError(f"checkpoint {manifest_path}: field 'files' is missing")
+    # Refuse a hostile manifest before anything is loaded, whichever files the caller then reads.
+    for name, entry in manifest["files"].items():
+        manifest_file(path, name, entry)
     return manifest
 
 
@@ -128,7 +165,7 @@ def read_weights(path: str | os.PathLike, manifest: dict[str, Any], name: str) -
     entry = manifest["files"].get(name)
     if entry is None:
         raise CheckpointError(f"checkpoint {path}: manifest lists no weights '{name}'")
-    file = path / entry["file"]
+    file = manifest_file(path, name, entry)
     if not file.is_file():
         raise CheckpointError(f"checkpoint {path}: missing file {file}")
     try:
@@ -149,7 +186,7 @@ def read_arrays(path: str | os.PathLike, manifest: dict[str, Any]) -> dict[str, 
     entry = manifest["files"].get("replay")
     if entry is None:
         return None
-    file = path / entry["file"]
+    file = manifest_file(path, "replay", entry)
     if not file.is_file():
         raise CheckpointError(f"checkpoint {path}: missing file {file}")
     try:
