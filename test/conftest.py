@@ -7,6 +7,7 @@ created with the default (multicast, domain 0) settings.
 from __future__ import annotations
 
 import os
+import signal
 
 import pytest
 
@@ -32,3 +33,11 @@ def rclpy_context():
         yield context
     finally:
         context.try_shutdown()
+
+
+@pytest.fixture(autouse=True)
+def _sigint_handler_restored():
+    """common.run_node leaves SIGINT ignored (a node's process is exiting); an in-process test gets Ctrl-C back."""
+    yield
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        signal.signal(signal.SIGINT, signal.default_int_handler)

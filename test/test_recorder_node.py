@@ -119,10 +119,11 @@ def test_one_file_per_task_equal_to_what_was_published(harness, tmp_path: Path):
         h.spin_until(lambda spec=spec: h.recorder.recording.current is not None
                      and h.recorder.recording.current.spec == spec, what=f"file for task {k}")
         h.publish(sim.layout, vectors)
-        if k == 0:  # the collector's report: the returns go into task 0's file
+        if k == 0:  # the collector's report: its returns go into task 0's file, which it ends (finish_on_report)
             h.source.done_pub.publish(String(data=json.dumps({"task": spec.to_dict(), "behavior_return": 12.5,
                                                               "random_return": -3.0, "transitions": n})))
-            h.spin_until(lambda: h.recorder.recording.current.behavior_return == 12.5, what="returns")
+            h.spin_until(lambda: len(h.source.announcements) == 1, what="task 0's file finished by its report")
+            assert h.source.announcements[0]["behavior_return"] == 12.5
         published.append(vectors)
     h.spin_until(lambda: h.recorder.stats()["written"] == 200, what="200 transitions written")
     h.spin_until(lambda: len(h.source.announcements) >= 1, what="announcement of task 0's file")

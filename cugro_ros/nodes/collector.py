@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import time
 from typing import Any
@@ -51,6 +52,7 @@ from cugro_ros.core.collect import (
     save_dataset,
     task_seed,
 )
+from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.simulation import Transition
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
 from cugro_ros.nodes import common
@@ -141,7 +143,8 @@ class CollectorNode(Node):
         self._done_pub = self.create_publisher(String, DONE_TOPIC, common.LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS)
-        self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.OBSERVATION_QOS)
+        # VOLATILE: compatible with any reliable publisher; a lockstep simulator resends to a late joiner.
+        self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.CONTROL_QOS)
         self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC, self._on_transition, common.STREAM_QOS)
         self._next_task = self.create_client(Trigger, self._params.next_task_service)
 
@@ -216,7 +219,7 @@ class CollectorNode(Node):
             return  # the same spec again (a latched re-delivery)
         if self.state == self.COLLECTING:
             self._counts["abandoned_tasks"] += 1
-            self.get_logger().warn(f"task switched to {spec.describe()} after {self.task_run.loop.steps} of "
+            self.get_logger().warning(f"task switched to {spec.describe()} after {self.task_run.loop.steps} of "
                                    f"{self.task_run.config.steps} steps of {self.task_run.spec.describe()}: abandoned")
         first = self.task_run is None
         self._unsent_action = None
@@ -246,10 +249,14 @@ class CollectorNode(Node):
 
     def _on_observation_vector(self, obs: np.ndarray) -> None:
         run = self.task_run
-        if obs.shape != (run.loop.obs_dim,) or not np.all(np.isfinite(obs)):
+        try:
+            if obs.shape != (run.loop.obs_dim,):
+                raise ObservationError(f"observation has {obs.size} values, the task takes {run.loop.obs_dim}",
+                                       "wrong_length")
+            check_model_input(obs)   # NaN/inf, or beyond the float32 range the agent's networks compute in
+        except ObservationError as exc:
             self._counts["bad_observations"] += 1
-            self.get_logger().warn(f"ignored an observation of {obs.size} values (task takes {run.loop.obs_dim}, "
-                                   "finite)", throttle_duration_sec=1.0)
+            self.get_logger().warning(f"ignored an observation ({exc.reason}): {exc}", throttle_duration_sec=1.0)
             return
         if run.awaiting is not None:
             run.pending_obs = obs  # act after the previous action's transition is learned from
@@ -279,13 +286,13 @@ class CollectorNode(Node):
                                  f"has {run.loop.obs_dim}/{run.loop.act_dim}")
         except ValueError as exc:
             self._counts["bad_transitions"] += 1
-            self.get_logger().warn(f"ignored a bad transition: {exc}", throttle_duration_sec=1.0)
+            self.get_logger().warning(f"ignored a bad transition: {exc}", throttle_duration_sec=1.0)
             return
         f = layout.unpack(vector)
         seq = int(f["seq"])
         if run.last_seq >= 0 and seq != run.last_seq + 1:
             run.seq_gaps += 1
-            self.get_logger().warn(f"transition seq {seq} after {run.last_seq}: the stream has a gap",
+            self.get_logger().warning(f"transition seq {seq} after {run.last_seq}: the stream has a gap",
                                    throttle_duration_sec=1.0)
         run.last_seq = seq
         t = Transition(seq, int(f["episode"]), int(f["step"]), f["obs"].copy(), f["action"].copy(), float(f["reward"]),
@@ -341,7 +348,7 @@ class CollectorNode(Node):
             dataset = finish_dataset(run.spec, run.loop, run.config, self._params.seed, run.wall,
                                      source="collector node", extra=extra, returns=(behavior, random))
             output_dir = self._params.output_dir
-            path = str(save_dataset(dataset, output_dir)) if output_dir else ""
+            path = os.path.abspath(save_dataset(dataset, output_dir)) if output_dir else ""
             report = {"task": run.spec.to_dict(), "transitions": len(dataset), "path": path,
                       "behavior_return": dataset.behavior_return, "random_return": dataset.random_return,
                       **{k: dataset.metadata[k] for k in REPORTED_METADATA}}
@@ -382,7 +389,7 @@ class CollectorNode(Node):
                 self._want_next = False
                 self._next_future = self._next_task.call_async(Trigger.Request())
             else:
-                self.get_logger().warn(f"waiting for the service '{self._params.next_task_service}'",
+                self.get_logger().warning(f"waiting for the service '{self._params.next_task_service}'",
                                        throttle_duration_sec=5.0)
         if self._next_future is not None and self._next_future.done():
             response, self._next_future = self._next_future.result(), None

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
 import sys
+import threading
 from collections.abc import Callable, Collection, Mapping
 from typing import Any
 
@@ -168,6 +170,11 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
     context is ok it propagates.
     `before_destroy(node)` runs before node.destroy_node(); `exit_code(node)` gives the code after a stop
     (default 0).
+    A second SIGINT during the stop (`ros2 launch` sends one to each node after the terminal's Ctrl-C
+    reached the whole process group) is ignored: it would raise KeyboardInterrupt inside destroy_node
+    or a `before_destroy` that is finishing a file, and once `main()` returned it would kill the exiting
+    process (exit -2). SIGINT stays ignored after run_node returns; SIGTERM and SIGKILL still end a stop
+    that hangs.
     """
     rclpy.init(args=args, **(init_kwargs or {}))
     node = None
@@ -190,9 +197,19 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
             raise
         rclpy.logging.get_logger(name).debug(f"{type(exc).__name__} while the context shut down: {exc}")
     finally:
-        if node is not None:
-            if before_destroy is not None:
-                before_destroy(node)
+        _ignore_further_sigint()
+        try:
+            if node is not None:
+                if before_destroy is not None:
+                    before_destroy(node)
+                node.destroy_node()
+        except KeyboardInterrupt:   # the second Ctrl-C landed before it could be ignored
             node.destroy_node()
         rclpy.try_shutdown()
     return exit_code(node) if exit_code is not None else 0
+
+
+def _ignore_further_sigint() -> None:
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+

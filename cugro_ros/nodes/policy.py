@@ -43,15 +43,19 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import SetBool
 
+from cugro_ros.core.cugro.policy import NonFiniteActionError
+from cugro_ros.core.finite import ObservationError
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
 from cugro_ros.nodes import common
 from cugro_ros.nodes.paths import PathRefused, check_complete_checkpoint, complete_checkpoint
 
 ACTIVE_TOPIC = "~/active"
-REJECT_REASONS = ("wrong_length", "not_finite", "unknown_task", "no_task", "no_policy")
+REJECT_REASONS = ("wrong_length", "not_finite", "overflow", "non_finite_action", "unknown_task", "no_task",
+                  "no_policy")
 POLL_PERIOD_S = 0.02
 
 
@@ -145,14 +149,14 @@ class PolicyNode(Node):
                 torch.set_num_threads(self._params.torch_threads)
             self.served: Served | None = None
             if self._params.checkpoint:
-                path = resolve_checkpoint(self._params.checkpoint)
-                self.served = self._load(path, "parameter")
+                self.served = self._load_checked(self._params.checkpoint, "parameter")
         except Exception:
             self.destroy_node()
             raise
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
-        self._staged: PolicyParams | None = None
+        self._staged: tuple[PolicyParams, Served | None] | None = None
+        self._reporting_checkpoint = False
 
         self.task: TaskSpec | None = None
         self.head: int | None = None
@@ -162,7 +166,8 @@ class PolicyNode(Node):
         self.refused: Counter[str] = Counter()
         self.last_error = ""
         self.history: list[dict[str, Any]] = []        # every switch: checkpoint, source, time
-        self._pending_obs: np.ndarray | None = None
+        self._pending_obs: np.ndarray | None = None     # the newest observation no head could answer yet
+        self._pending_since = 0.0                          # monotonic time it arrived
         self._held = False
         self._held_request: tuple[Path, str] | None = None
         self._loading: tuple[Path, str] | None = None
@@ -180,7 +185,11 @@ class PolicyNode(Node):
                               if self._params.publish_decision_time else None)
         self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS)
         self.create_subscription(String, common.CHECKPOINT_TOPIC, self._on_checkpoint, common.ANNOUNCEMENT_QOS)
-        self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.OBSERVATION_QOS)
+        # VOLATILE reliable: what a default-QoS publisher (robot driver, `ros2 topic pub`) offers; the
+        # simulator resends a waiting observation to a late subscriber. `qos_overrides./<ns>/observation.
+        # subscription.reliability:=best_effort` for a sensor-data publisher.
+        self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.CONTROL_QOS,
+                                 qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_service(SetBool, "~/hold", self._on_hold)
         self.create_timer(POLL_PERIOD_S, self._on_poll)
         self.create_timer(self._params.diagnostics_period_s, self._on_diagnostics)
@@ -221,31 +230,41 @@ class PolicyNode(Node):
         return PolicyParams(**values)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a set request as a whole; a new `checkpoint` is loaded here, so a damaged one is refused
+        at set time (the executor waits for the load) and the parameter never names one not in service."""
         changes = {p.name: (tuple(p.value or ()) if p.name == "checkpoint_roots" else p.value)
                    for p in params if p.name in FIELDS}
         if not changes:
             return SetParametersResult(successful=True)
+        if self._reporting_checkpoint:       # the node itself records the checkpoint now in service
+            return SetParametersResult(successful=True)
         try:
             new = dataclasses.replace(self._params, **changes)
             check_params(new)
+            served = None
             if "checkpoint" in changes and new.checkpoint:
-                resolve_checkpoint(new.checkpoint)
+                served = self._load_checked(new.checkpoint, "parameter", new)
+            tasks = (served or self.served).tasks if (served or self.served) else None
+            if "task_index" in changes and tasks is not None and new.task_index >= len(tasks):
+                raise ConfigError(f"task_index {new.task_index} is not learned by the checkpoint in service "
+                                  f"(it knows tasks 0..{len(tasks) - 1})")
         except (ConfigError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self._staged = new
+        self._staged = (new, served)
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
         if self._staged is None:
             return
-        old, self._params, self._staged = self._params, self._staged, None
-        names = {p.name for p in params}
-        if "checkpoint" in names and self._params.checkpoint:
-            self._request(resolve_checkpoint(self._params.checkpoint), "parameter", force=True)
-        if self.served is not None and (old.acting_steps, old.num_candidates) != (self._params.acting_steps,
-                                                                                  self._params.num_candidates):
+        (new, served), self._staged = self._staged, None
+        old, self._params = self._params, new
+        if served is not None:
+            self._queued = None                 # an operator's choice outranks an older queued announcement
+            self._serve(served)
+        elif self.served is not None and (old.acting_steps, old.num_candidates) != (new.acting_steps,
+                                                                                    new.num_candidates):
             self.served.policy.set_acting(**self._acting_overrides())
-        if old.task_index != self._params.task_index:
+        if served is None and (old.task_index, old.seed) != (new.task_index, new.seed):
             self._update_head()
 
     def roots(self) -> list[Path]:
@@ -266,12 +285,22 @@ class PolicyNode(Node):
         p = self._params
         return {"steps": p.acting_steps or None, "num_candidates": p.num_candidates or None}
 
-    def _load(self, path: Path, source: str) -> Served:
+    def _load(self, path: Path, source: str, params: PolicyParams | None = None) -> Served:
         from cugro_ros.core.cugro.policy import CuGROPolicy
 
+        params = params or self._params
         start = time.perf_counter()
-        policy = CuGROPolicy.from_checkpoint(path, seed=self._params.seed, **self._acting_overrides())
+        acting = {"steps": params.acting_steps or None, "num_candidates": params.num_candidates or None}
+        policy = CuGROPolicy.from_checkpoint(path, seed=params.seed, **acting)
         return Served(policy, path, _manifest_mtime(path), source, time.perf_counter() - start)
+
+    def _load_checked(self, checkpoint: str, source: str, params: PolicyParams | None = None) -> Served:
+        """Load the `checkpoint` parameter's value; any failure is one ConfigError naming the path and why."""
+        path = resolve_checkpoint(checkpoint)
+        try:
+            return self._load(path, source, params)
+        except Exception as exc:  # CheckpointError, unpickling/zip errors of a damaged file, shape mismatches
+            raise ConfigError(f"checkpoint {path} failed to load: {type(exc).__name__}: {exc}") from None
 
     def _on_checkpoint(self, msg: String) -> None:
         if not self._params.follow_announcements:
@@ -283,19 +312,19 @@ class PolicyNode(Node):
                 raise ValueError("an announcement is a JSON object with a string 'path'")
         except (ValueError, KeyError) as exc:
             self.counts["bad_announcements"] += 1
-            self.get_logger().warn(f"ignored a bad announcement on '{common.CHECKPOINT_TOPIC}': {exc}")
+            self.get_logger().warning(f"ignored a bad announcement on '{common.CHECKPOINT_TOPIC}': {exc}")
             return
         try:
             resolved = complete_checkpoint(path, self.roots())
         except PathRefused as exc:
             self.refused[exc.reason] += 1
-            self.get_logger().warn(f"refused checkpoint path ({exc.reason}): {exc}")
+            self.get_logger().warning(f"refused checkpoint path ({exc.reason}): {exc}")
             return
         self._request(resolved, "announcement")
 
-    def _request(self, path: Path, source: str, force: bool = False) -> None:
+    def _request(self, path: Path, source: str) -> None:
         """Load `path` beside the policy in service (unless it is the one in service, unchanged)."""
-        if not force and self.served is not None and self.served.path == path \
+        if self.served is not None and self.served.path == path \
                 and self.served.mtime_ns == _manifest_mtime(path):
             return
         if self._held and source == "announcement":
@@ -326,14 +355,25 @@ class PolicyNode(Node):
             self.last_error = f"checkpoint {path} failed to load: {error}{still}"
             self.get_logger().error(self.last_error)
         else:
-            # The executor runs one callback at a time: this swap falls between two observations.
-            self.served = served
-            self.last_error = ""
-            self._switched(served)
-            self._update_head()
+            self._serve(served)
         if self._queued is not None:
             queued, self._queued = self._queued, None
             self._request(*queued)
+
+    def _serve(self, served: Served) -> None:
+        """Swap `served` in; the executor runs one callback at a time, so this falls between two observations."""
+        self.served = served
+        self.last_error = ""
+        self._switched(served)
+        self._update_head()
+        # `checkpoint` tells what is in service, whoever chose it (parameter or announcement).
+        if self._params.checkpoint != str(served.path):
+            self._reporting_checkpoint = True
+            try:
+                self.set_parameters([Parameter("checkpoint", Parameter.Type.STRING, str(served.path))])
+            finally:
+                self._reporting_checkpoint = False
+            self._params = dataclasses.replace(self._params, checkpoint=str(served.path))
 
     def _switched(self, served: Served) -> None:
         self.counts["switches"] += 1
@@ -365,8 +405,10 @@ class PolicyNode(Node):
             self.counts["bad_tasks"] += 1
             self.get_logger().error(f"ignored a bad task spec on '{common.TASK_TOPIC}': {exc}")
             return
-        if spec != self.task:
-            self._pending_obs = None   # an unanswered observation belonged to the previous task
+        if self.task is not None and spec != self.task:
+            # A switch: an unanswered observation belonged to the previous task. The first spec voids
+            # nothing: an observation that came before it (start order) is this task's and is answered.
+            self._pending_obs = None
         self.task = spec
         self._update_head()
 
@@ -397,6 +439,7 @@ class PolicyNode(Node):
             self.served.policy.reseed(self._params.seed + 7919 * self.head)
             if self._pending_obs is not None:
                 obs, self._pending_obs = self._pending_obs, None
+                self.counts["answered_late"] += 1
                 self._act(obs, time.perf_counter())
         elif self.served is not None and (old is not None or self.task is not None):
             self.get_logger().error(f"no action will be sent: {self.head_error}", throttle_duration_sec=2.0)
@@ -412,9 +455,11 @@ class PolicyNode(Node):
             reason = "no_policy" if self.served is None else ("no_task" if self.task is None and
                                                                self._params.task_index < 0 else "unknown_task")
             self.rejected[reason] += 1
-            self._pending_obs = obs.copy()
-            log = self.get_logger().warn if reason == "no_policy" else self.get_logger().error
-            log(f"observation not answered: {self.head_error}", throttle_duration_sec=2.0)
+            if self._pending_obs is None:
+                self._pending_since = time.monotonic()
+            self._pending_obs = obs.copy()   # answered as soon as a head is available (lockstep waits on it)
+            log = self.get_logger().warning if reason == "no_policy" else self.get_logger().error
+            log(f"observation not answered yet: {self.head_error}", throttle_duration_sec=2.0)
             return
         self._act(obs, start)
 
@@ -422,14 +467,19 @@ class PolicyNode(Node):
         served = self.served
         if obs.shape != (served.policy.state_dim,):
             self.rejected["wrong_length"] += 1
-            self.get_logger().warn(f"observation rejected: {obs.size} values, {served.path} takes "
+            self.get_logger().warning(f"observation rejected: {obs.size} values, {served.path} takes "
                                    f"{served.policy.state_dim}", throttle_duration_sec=1.0)
             return
-        if not np.all(np.isfinite(obs)):
-            self.rejected["not_finite"] += 1
-            self.get_logger().warn("observation rejected: it contains NaN or inf", throttle_duration_sec=1.0)
+        try:
+            action = served.policy.act(obs, self.head, self._params.deterministic)
+        except ObservationError as exc:      # NaN/inf, or beyond the float32 range the networks compute in
+            self.rejected[exc.reason] += 1
+            self.get_logger().warning(f"observation rejected ({exc.reason}): {exc}", throttle_duration_sec=1.0)
             return
-        action = served.policy.act(obs, self.head, self._params.deterministic)
+        except NonFiniteActionError as exc:  # never published: a non-finite command is worse than none
+            self.rejected["non_finite_action"] += 1
+            self.get_logger().error(f"no action sent: {exc}", throttle_duration_sec=1.0)
+            return
         self._action_msg.data = array.array("d", np.ascontiguousarray(action, dtype=np.float64).tobytes())
         decision = time.perf_counter() - start       # observation callback entered -> action ready
         self._action_pub.publish(self._action_msg)
@@ -475,10 +525,16 @@ class PolicyNode(Node):
             "last_error": self.last_error,
         }
         unanswered = rejected > rejected_before
+        waiting_s = time.monotonic() - self._pending_since if self._pending_obs is not None else 0.0
+        values["observation_waiting_s"] = f"{waiting_s:.1f}"
+        values["answered_late"] = self.counts["answered_late"]
         if self.head is None and self.served is not None and (self.task is not None or self._params.task_index >= 0):
             level, message = 2, f"no action: {self.head_error}"        # a task this checkpoint has not learned
         elif self.head is None:
-            level, message = (2 if unanswered else 1), f"no action: {self.head_error}"   # nothing to act with yet
+            # Nothing to act with yet: WARN, ERROR once an observation waits (a lockstep simulator is stuck).
+            level = 2 if unanswered or self._pending_obs is not None else 1
+            message = f"no action: {self.head_error}" + (f"; an observation waits unanswered for {waiting_s:.1f} s"
+                                                         if self._pending_obs is not None else "")
         elif self.last_error:
             level, message = 2, self.last_error
         elif unanswered or sum(self.refused.values()):

@@ -9,7 +9,9 @@ file per task, as the CDR bytes arrived.
 - opens a new file at every task switch and finishes the previous one; finishes the open file
   on SIGINT/SIGTERM and when the node is destroyed;
 - takes the behavior/random returns of a task from the collector's JSON report
-  (`returns_topic`, default `collector/done`) and writes them into that task's file;
+  (`returns_topic`, default `collector/done`) and writes them into that task's file; with
+  `finish_on_report` (default) the report also ends the task: its file is finished once it holds
+  the report's transition count, so the last task is announced without a stop;
 - announces each finished file on the latched `dataset` topic (JSON: path, task spec,
   transition count, returns, every file finished so far);
 - reports counts, rates, backlog and drops on `/diagnostics`.
@@ -23,6 +25,7 @@ See docs/datasets.md.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -75,6 +78,7 @@ class RecorderParams:
     task_topic: str = common.TASK_TOPIC
     transition_topic: str = common.TRANSITION_TOPIC
     returns_topic: str = "collector/done"
+    finish_on_report: bool = True
     dataset_topic: str = common.DATASET_TOPIC
     diagnostics_period_s: float = 1.0
 
@@ -182,6 +186,9 @@ class RecorderNode(Node):
             "task_topic": "task spec topic (std_msgs/String JSON, latched)",
             "transition_topic": "transition topic (labelled std_msgs/Float64MultiArray)",
             "returns_topic": "JSON report with task, behavior_return, random_return (the collector's ~/done)",
+            "finish_on_report": "a report on returns_topic ends its task: the task's file is finished and announced "
+                                "once it holds the report's `transitions` (or after drain_timeout_s), so the last "
+                                "task of a sequence is announced without stopping the recorder",
             "dataset_topic": "latched announcement of each finished dataset file (JSON)",
             "diagnostics_period_s": "seconds between /diagnostics reports",
         }
@@ -209,7 +216,10 @@ class RecorderNode(Node):
         return SetParametersResult(successful=True)
 
     def _recording_config(self, p: RecorderParams) -> RecordingConfig:
-        return RecordingConfig(output_dir=p.output_dir, file_pattern=p.file_pattern, compression=p.compression,
+        # Absolute, so that the announced paths mean the same file to every reader, whatever its working
+        # directory or roots (a relative announcement was resolved against the learner's first root).
+        return RecordingConfig(output_dir=os.path.abspath(os.path.expanduser(p.output_dir)),
+                               file_pattern=p.file_pattern, compression=p.compression,
                                chunk_transitions=p.chunk_transitions, flush_period_s=p.flush_period_s,
                                drain_timeout_s=p.drain_timeout_s, max_pending=p.max_pending,
                                task_topic=self._topics["task_topic"],
@@ -238,7 +248,9 @@ class RecorderNode(Node):
             self.get_logger().warning(f"ignored a returns report on {self._topics['returns_topic']}: {exc}")
             return
         returns = (_finite_or_none(report.get("behavior_return")), _finite_or_none(report.get("random_return")))
-        self._queue.append((_RETURNS, (spec, returns), time.time_ns()))
+        count = report.get("transitions")
+        count = count if isinstance(count, int) and not isinstance(count, bool) and count >= 0 else None
+        self._queue.append((_RETURNS, (spec, returns, count), time.time_ns()))
 
     # ---------------------------------------------------------------------------------------
     # The writer thread
@@ -272,8 +284,9 @@ class RecorderNode(Node):
                 if kind == _TASK:
                     self._guarded(rec.on_task, data, stamp)
                 else:
-                    spec, (behavior, random) = data
-                    self._guarded(rec.on_returns, spec, behavior, random)
+                    spec, (behavior, random), count = data
+                    self._guarded(functools.partial(rec.on_returns, finish=self._params.finish_on_report,
+                                                    transitions=count), spec, behavior, random)
             if payloads:
                 self._guarded(rec.on_transitions, payloads, times)
             self._guarded(rec.tick)

@@ -39,9 +39,11 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
@@ -54,11 +56,18 @@ from cugro_ros.nodes import common
 MODES = ("lockstep", "realtime")
 # Parameters that define the task sequence; changing one rebuilds it (and restarts the task).
 SEQUENCE_PARAMS = ("task_file", "family", "num_tasks", "sample_seed", "horizon")
+# What the family parameters define; unused (and so not settable alone) while `task_file` is set.
+FAMILY_PARAMS = ("family", "num_tasks", "sample_seed")
 # Parameters whose change restarts the simulation of the current task.
 RESTART_PARAMS = (*SEQUENCE_PARAMS, "task_index", "seed")
 EPISODE_LABELS = [("episode", 1, 0), ("return", 1, 1), ("length", 1, 2)]
 HOUSEKEEPING_PERIOD_S = 0.02  # how often a pending task start checks its settle time / subscribers
 TASK_ACK_WAIT_S = 1.0  # at most this long after settling, wait for `task` readers to acknowledge the spec
+# Lockstep: an observation still unanswered this long after a new `observation` subscriber matched is
+# published again, so that a VOLATILE acting node started (or restarted) while the simulator waits gets
+# it. The grace lets a TRANSIENT_LOCAL late joiner answer its latched replay first (no duplicate).
+RESEND_GRACE_S = 0.5
+STALL_WARN_S = 1.0  # lockstep: /diagnostics WARN once an observation waits longer than this
 
 
 class ConfigError(ValueError):
@@ -105,17 +114,20 @@ def config_search_dirs() -> list[str]:
 
 def build_sequence(cfg: SimulatorConfig) -> list[TaskSpec]:
     """The task sequence the parameters describe; raises ConfigError naming the parameter."""
+    # The family parameters are checked even while a task file is in use: a value that would fail
+    # once `task_file` is cleared is refused now, not then.
     try:
-        if cfg.task_file:
-            specs = load_task_file(resolve_task_file(cfg.task_file, config_search_dirs()))
-        else:
-            sample_seed = None if cfg.sample_seed < 0 else cfg.sample_seed
-            specs = family_sequence(cfg.family, cfg.num_tasks or None, sample_seed, DEFAULT_HORIZON)
-        if cfg.horizon > 0:
-            specs = [dataclasses.replace(s, horizon=cfg.horizon) for s in specs]
+        sample_seed = None if cfg.sample_seed < 0 else cfg.sample_seed
+        specs = family_sequence(cfg.family, cfg.num_tasks or None, sample_seed, DEFAULT_HORIZON)
     except TaskSpecError as exc:
-        where = "task_file" if cfg.task_file else "family/num_tasks/sample_seed"
-        raise ConfigError(f"{where}: {exc}") from None
+        raise ConfigError(f"family/num_tasks/sample_seed: {exc}") from None
+    if cfg.task_file:
+        try:
+            specs = load_task_file(resolve_task_file(cfg.task_file, config_search_dirs()))
+        except TaskSpecError as exc:
+            raise ConfigError(f"task_file: {exc}") from None
+    if cfg.horizon > 0:
+        specs = [dataclasses.replace(s, horizon=cfg.horizon) for s in specs]
     return specs
 
 
@@ -123,8 +135,8 @@ def check_config(cfg: SimulatorConfig, tasks: list[TaskSpec]) -> None:
     """The checks that the descriptors' ranges cannot express; raises ConfigError."""
     if cfg.mode not in MODES:
         raise ConfigError(f"mode must be one of {list(MODES)}, got '{cfg.mode}'")
-    if not (math.isfinite(cfg.rate_hz) and 0.0 < cfg.rate_hz <= 10000.0):
-        raise ConfigError(f"rate_hz must be in (0, 10000], got {cfg.rate_hz}")
+    if not (math.isfinite(cfg.rate_hz) and 0.1 <= cfg.rate_hz <= 10000.0):
+        raise ConfigError(f"rate_hz must be in [0.1, 10000], got {cfg.rate_hz}")
     if not (math.isfinite(cfg.switch_settle_s) and 0.0 <= cfg.switch_settle_s <= 10.0):
         raise ConfigError(f"switch_settle_s must be in [0, 10], got {cfg.switch_settle_s}")
     if not (math.isfinite(cfg.diagnostics_period_s) and cfg.diagnostics_period_s > 0.0):
@@ -160,12 +172,19 @@ class SimulatorNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._task_pub = self.create_publisher(String, common.TASK_TOPIC, common.LATCHED_QOS)
-        self._obs_pub = self.create_publisher(Float64MultiArray, common.OBS_TOPIC, common.OBSERVATION_QOS)
+        self._obs_pub = self.create_publisher(
+            Float64MultiArray, common.OBS_TOPIC, common.OBSERVATION_QOS,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_observation_matched))
+        self._obs_matches = 0           # observation subscribers matched so far (DDS total_count)
+        self._matches_at_publish = 0    # ... when the observation now waiting was (re)published
+        self._last_match_time = 0.0
+        self._resent = 0
         self._transition_pub = self.create_publisher(Float64MultiArray, common.TRANSITION_TOPIC, common.STREAM_QOS)
         self._episode_pub = self.create_publisher(Float64MultiArray, common.EPISODE_TOPIC, common.STREAM_QOS)
         self._clock_pub = self.create_publisher(Clock, "/clock", common.CLOCK_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Float64MultiArray, common.ACTION_TOPIC, self._on_action, common.CONTROL_QOS)
+        self.create_subscription(Float64MultiArray, common.ACTION_TOPIC, self._on_action, common.CONTROL_QOS,
+                                 qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/next_task", self._on_next_task)
         self.create_service(SetBool, "~/pause", self._on_pause)
@@ -184,6 +203,7 @@ class SimulatorNode(Node):
         self._clock_msg = Clock()
 
         self._housekeeping = self.create_timer(HOUSEKEEPING_PERIOD_S, self._on_housekeeping)
+        self.create_timer(0.1, self._on_resend_check)
         self._realtime_timer = None
         self._diag_last = (time.monotonic(), 0, 0, 0)  # time, total steps, rejections, missed
         self.create_timer(self._cfg.diagnostics_period_s, self._on_diagnostics)
@@ -235,6 +255,10 @@ class SimulatorNode(Node):
             if any(p.name == "use_sim_time" and p.value for p in params):
                 raise ConfigError("use_sim_time must stay false for the simulator: it publishes /clock")
             cfg = dataclasses.replace(self._cfg, **changes)
+            unused = [k for k in FAMILY_PARAMS if k in changes and changes[k] != getattr(self._cfg, k)]
+            if cfg.task_file and unused:
+                raise ConfigError(f"{', '.join(unused)} has no effect while task_file is set ('{cfg.task_file}'); "
+                                  "set task_file to '' first (or in the same request)")
             tasks = build_sequence(cfg) if any(k in SEQUENCE_PARAMS for k in changes) else self._tasks
             check_config(cfg, tasks)
         except (ConfigError, TypeError) as exc:
@@ -331,7 +355,7 @@ class SimulatorNode(Node):
     def _on_action(self, msg: Float64MultiArray) -> None:
         if self._phase != self.RUNNING:
             self._stale += 1
-            self.get_logger().warn("action dropped: the task is being (re)started (an answer to the previous "
+            self.get_logger().warning("action dropped: the task is being (re)started (an answer to the previous "
                                    "task's last observation?)", throttle_duration_sec=1.0)
             return
         raw = np.array(msg.data, dtype=np.float64)
@@ -339,7 +363,7 @@ class SimulatorNode(Node):
             action = self._sim.check_action(raw)
         except ActionError as exc:
             self._rejected[exc.reason] += 1
-            self.get_logger().warn(f"action rejected ({exc.reason}): {exc}", throttle_duration_sec=1.0)
+            self.get_logger().warning(f"action rejected ({exc.reason}): {exc}", throttle_duration_sec=1.0)
             if self._cfg.mode == "lockstep":
                 # No step; the same observation again, so that the acting node can answer it anew.
                 self._publish_observation()
@@ -361,7 +385,7 @@ class SimulatorNode(Node):
             return
         if not self._fresh:
             self._missed += 1
-            self.get_logger().warn(f"realtime: no fresh action for this step, holding the last one "
+            self.get_logger().warning(f"realtime: no fresh action for this step, holding the last one "
                                    f"({self._missed} missed so far)", throttle_duration_sec=5.0)
         self._fresh = False
         self._step(self._held)
@@ -391,6 +415,23 @@ class SimulatorNode(Node):
         self._obs_msg.data = _float_array(self._sim.obs)
         self._obs_pub.publish(self._obs_msg)
         self._last_obs_time = time.monotonic()
+        self._matches_at_publish = self._obs_matches
+
+    def _on_observation_matched(self, status) -> None:
+        if status.total_count > self._obs_matches:
+            self._obs_matches = status.total_count
+            self._last_match_time = time.monotonic()
+
+    def _on_resend_check(self) -> None:
+        """Lockstep: the waiting observation again for a subscriber that matched after it went out."""
+        if (self._cfg.mode != "lockstep" or self._phase != self.RUNNING or self._paused or self._pending is not None
+                or self._obs_matches <= self._matches_at_publish):
+            return
+        if time.monotonic() - max(self._last_obs_time, self._last_match_time) < RESEND_GRACE_S:
+            return
+        self._resent += 1
+        self.get_logger().info("observation published again: a subscriber matched while it waited unanswered")
+        self._publish_observation()
 
     # ---------------------------------------------------------------------------------------
     # Services
@@ -438,11 +479,12 @@ class SimulatorNode(Node):
         elif self._phase != self.RUNNING:
             message = ("waiting for an observation subscriber" if self._phase == self.STARTING
                        else "switching task")
-        elif self._cfg.mode == "lockstep" and now - self._last_obs_time > 1.0:
+        elif self._cfg.mode == "lockstep" and now - self._last_obs_time > STALL_WARN_S:
             message = f"waiting for an action for {now - self._last_obs_time:.0f} s"
         else:
             message = f"running ({self._cfg.mode})"
-        level = 1 if rejected > last_rejected or self._missed > last_missed else 0
+        stalled = message.startswith("waiting for an action")   # lockstep: the acting node is gone or stuck
+        level = 1 if rejected > last_rejected or self._missed > last_missed or stalled else 0
         values = {
             "mode": self._cfg.mode,
             "task": spec.describe(),
@@ -463,6 +505,7 @@ class SimulatorNode(Node):
             "stale_actions": self._stale,
             "paused": self._paused,
             "observation_subscribers": self._obs_pub.get_subscription_count(),
+            "resent_observations": self._resent,
         }
         self._diag_pub.publish(common.diagnostic_status(self, message, values, level))
 

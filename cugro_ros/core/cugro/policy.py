@@ -20,11 +20,16 @@ import numpy as np
 import torch
 
 from cugro_ros.core.cugro.learner import CuGROLearner
+from cugro_ros.core.finite import check_model_input
 from cugro_ros.core.tasks import TaskSpec
 
 
 class UnknownTaskError(ValueError):
     """The policy was asked to act on a task index it has not learned."""
+
+
+class NonFiniteActionError(ArithmeticError):
+    """A decision came out NaN/inf (an input the networks overflow on): never returned as an action."""
 
 
 class CuGROPolicy:
@@ -103,9 +108,13 @@ class CuGROPolicy:
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim != 2 or obs.shape[1] != self.state_dim:
             raise ValueError(f"act_batch: observations must be (B, {self.state_dim}), got {obs.shape}")
-        if not np.all(np.isfinite(obs)):
-            raise ValueError("act_batch: observations contain NaN or inf")
-        return self.learner.act_batch(obs, int(task_index), deterministic, self.generator)
+        check_model_input(obs)
+        with np.errstate(over="ignore", invalid="ignore"):   # an overflow is caught just below, not warned
+            actions = self.learner.act_batch(obs, int(task_index), deterministic, self.generator)
+        if not np.all(np.isfinite(actions)):
+            # e.g. a finite input whose normalised value overflows float32 inside the networks.
+            raise NonFiniteActionError("the decision is not finite (NaN/inf): an input the networks overflow on")
+        return actions
 
     def act(self, obs: np.ndarray, task_index: int, deterministic: bool = False) -> np.ndarray:
         """One raw observation (state_dim,) -> one action (action_dim,)."""

@@ -12,6 +12,9 @@ notes, and keeps one `DatasetWriter` per task:
   with every task, so after a switch the old file keeps taking the transitions that continue its
   sequence (seq == last + 1) until the first one that does not, or `drain_timeout_s`;
 - a task with no transition leaves no file;
+- `on_returns(..., finish=True, transitions=N)` (the collector's end-of-task report) finishes the
+  task's file once it holds the N transitions the report counts (or after `drain_timeout_s`): the
+  last task of a sequence is finished and announced without stopping the recorder;
 - `tick()` closes the open chunk when it is older than `flush_period_s`, so a killed recorder
   loses at most `chunk_transitions` transitions or `flush_period_s` of stream, whichever is less.
 
@@ -86,6 +89,7 @@ class Recording:
         self.current: DatasetWriter | None = None
         self.draining: DatasetWriter | None = None
         self._drain_deadline = 0.0
+        self._drain_expect: int | None = None   # transitions the draining file should end with, if known
         self._last_flush = time.monotonic()
         self._pending: deque[tuple[bytes, int]] = deque()
         self._closed = False
@@ -125,7 +129,10 @@ class Recording:
             if k:
                 self._write(self.draining, payloads[:k], log_times[:k])
                 payloads, log_times = payloads[k:], log_times[k:]
-            if payloads:  # the new task's stream has begun: nothing of the old one can follow
+            if payloads or (self.draining is not None and self._drain_expect is not None
+                            and self.draining.count >= self._drain_expect):
+                # The new task's stream has begun, or the file holds what its report counts: nothing
+                # of it can follow.
                 self._finish_draining()
         if not payloads:
             return
@@ -137,12 +144,19 @@ class Recording:
             return
         self._write(self.current, payloads, log_times)
 
-    def on_returns(self, spec: TaskSpec, behavior_return: float | None, random_return: float | None) -> bool:
+    def on_returns(self, spec: TaskSpec, behavior_return: float | None, random_return: float | None, *,
+                   finish: bool = False, transitions: int | None = None) -> bool:
         """Returns of a task's behavior agent / random policy; applied to that task's open file.
-        Returns False (and logs) when that task's file is already finished."""
+        `finish`: the report ends the task (`transitions` of it were sent): its file is finished once it
+        holds them, or after drain_timeout_s. Returns False (and logs) when the file is already finished."""
         for writer in (self.current, self.draining):
             if writer is not None and writer.spec == spec:
                 writer.set_returns(behavior_return, random_return)
+                if finish and writer is self.current:
+                    self._start_drain(expect=transitions)
+                    if self.draining is not None and transitions is not None \
+                            and self.draining.count >= transitions:
+                        self._finish_draining()
                 return True
         self.stats.last_error = (f"returns for {spec.describe()} arrived when its file was no longer open; "
                                  "publish them before switching task")
@@ -237,8 +251,9 @@ class Recording:
                 self.draining = None
             return False
 
-    def _start_drain(self) -> None:
+    def _start_drain(self, expect: int | None = None) -> None:
         self._finish_draining()
+        self._drain_expect = expect
         if self.current is None:
             return
         if self.current.count == 0:

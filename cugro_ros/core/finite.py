@@ -1,0 +1,28 @@
+"""Which numbers from outside the models may take: finite, and inside the float32 range they compute in.
+
+A finite float64 beyond float32's range (3.5e38, -1e300) becomes inf in the cast to the networks'
+dtype and then NaN in the first matmul: such a value is refused like NaN, with its own reason.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+class ObservationError(ValueError):
+    """A vector the models cannot take; `reason` is `not_finite` or `overflow` (for counting)."""
+
+    def __init__(self, message: str, reason: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+def check_model_input(values: np.ndarray, what: str = "observation") -> None:
+    """Refuse NaN/inf and values beyond float32's range; raises ObservationError."""
+    if not np.all(np.isfinite(values)):
+        raise ObservationError(f"{what} contains NaN or inf", "not_finite")
+    if np.any(np.abs(values) > FLOAT32_MAX):
+        raise ObservationError(f"{what} has a value beyond float32's range (|x| > {FLOAT32_MAX:.4g}), the dtype "
+                               "the networks compute in", "overflow")

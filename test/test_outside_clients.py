@@ -1,0 +1,259 @@
+"""The nodes driven from outside, as other people's code and the standard ROS 2 tools drive them: clients
+with rclpy's default QoS, installed executables started by hand in any order and restarted, the
+shipped pipeline profile with its relative paths in one working directory (what `ros2 launch` does),
+Ctrl-C as launch delivers it (two SIGINTs), hostile numbers."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from diagnostic_msgs.msg import DiagnosticArray
+from node_process import ROOT, NodeProcess
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, String
+
+from cugro_ros.core.cugro.config import load_config
+from cugro_ros.core.cugro.rollouts import scripted_dataset
+from cugro_ros.core.cugro.trainer import ContinualTrainer
+from cugro_ros.core.tasks import reference_tasks
+
+TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
+DEFAULT_QOS = 10   # what rclpy gives `create_publisher(T, topic, 10)`: RELIABLE, VOLATILE, KEEP_LAST 10
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A real 2-task HalfCheetah-Vel run directory (task_00/, task_01/), a few steps at the `test` profile."""
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("outside_run") / "ckpt"
+    specs = reference_tasks("halfcheetah_vel", 2, horizon=20)
+    ContinualTrainer(load_config("test", TINY), "cugro", out, final=False).run(
+        [scripted_dataset(spec, 60, seed=spec.index) for spec in specs])
+    return out
+
+
+class Client(Node):
+    """Someone's robot code: every publisher and subscriber with rclpy's default QoS (depth 10)."""
+
+    def __init__(self, context, namespace: str = ""):
+        super().__init__("outside_client", namespace=namespace, context=context)
+        self.obs_pub = self.create_publisher(Float64MultiArray, "observation", DEFAULT_QOS)
+        self.actions: list[np.ndarray] = []
+        self.transitions = 0
+        self.diagnostics: dict[str, list[tuple[int, str, dict]]] = {}
+        self.create_subscription(Float64MultiArray, "action", lambda m: self.actions.append(np.array(m.data)),
+                                 DEFAULT_QOS)
+        self.create_subscription(Float64MultiArray, "transition", self._on_transition, DEFAULT_QOS)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DEFAULT_QOS)
+        self.spinner = SingleThreadedExecutor(context=context)
+        self.spinner.add_node(self)
+
+    def _on_transition(self, msg) -> None:
+        self.transitions += 1
+
+    def _on_diag(self, msg) -> None:
+        for s in msg.status:
+            self.diagnostics.setdefault(s.hardware_id, []).append(
+                (s.level[0], s.message, {kv.key: kv.value for kv in s.values}))
+
+    def spin_until(self, condition, what: str, timeout: float = 30.0, procs: tuple[NodeProcess, ...] = ()) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            for p in procs:
+                assert p.alive(), f"{p.name} exited ({p.proc.returncode}):\n{p.output()[-3000:]}"
+            assert time.monotonic() < deadline, f"timed out after {timeout} s waiting for {what}"
+            self.spinner.spin_once(timeout_sec=0.02)
+
+    def last_diag(self, hardware_id: str) -> tuple[int, str, dict] | None:
+        return (self.diagnostics.get(hardware_id) or [None])[-1]
+
+    def close(self) -> None:
+        self.spinner.shutdown()
+        self.destroy_node()
+
+
+@pytest.fixture
+def client(rclpy_context):
+    made: list[Client] = []
+
+    def make(**kwargs) -> Client:
+        made.append(Client(rclpy_context, **kwargs))
+        return made[-1]
+
+    yield make
+    for c in made:
+        c.close()
+
+
+@pytest.fixture
+def processes():
+    started: list[NodeProcess] = []
+    yield started
+    for p in started:
+        if p.alive():
+            p.kill()
+
+
+def test_a_default_qos_client_gets_actions_and_hostile_numbers_never_give_a_non_finite_one(
+        run_dir, client, processes, tmp_path):
+    policy = NodeProcess("policy", "-p", f"checkpoint:={run_dir}", "-p", "task_index:=0",
+                         "-p", "diagnostics_period_s:=0.2", cwd=tmp_path, log=tmp_path / "policy.log")
+    processes.append(policy)
+    c = client()
+    c.spin_until(lambda: c.obs_pub.get_subscription_count() > 0 and c.count_publishers("action") > 0,
+                 "the policy's observation subscription to match a default-QoS publisher", procs=(policy,))
+    obs = scripted_dataset(reference_tasks("halfcheetah_vel", 1, horizon=20)[0], 3, seed=0).obs
+
+    def send(vector) -> None:
+        msg = Float64MultiArray()
+        msg.data = [float(v) for v in vector]
+        c.obs_pub.publish(msg)
+
+    send(obs[0])
+    c.spin_until(lambda: len(c.actions) == 1, "an action for a default-QoS observation", procs=(policy,))
+    hostile = {"overflow": [np.full(17, 3.5e38), np.full(17, -1e300)],
+               "not_finite": [np.full(17, np.nan), np.r_[obs[1][:-1], np.inf]]}
+    for vectors in hostile.values():
+        for v in vectors:
+            send(v)
+    send(np.full(17, 1e38))      # inside float32's range; normalised it may overflow: refused or finite, never NaN
+    send(obs[1])
+    c.spin_until(lambda: (d := c.last_diag("policy")) is not None and int(d[2]["rejected_overflow"]) == 2
+                 and int(d[2]["rejected_not_finite"]) == 2 and int(d[2]["actions"]) >= 2,
+                 "the hostile observations counted and the next good one answered", procs=(policy,))
+    assert len(c.actions) >= 2 and all(a.shape == (6,) and np.all(np.isfinite(a)) for a in c.actions)
+    level, message, values = c.last_diag("policy")
+    assert level == 1 and "rejected" in message, (level, message)
+    policy.stop_and_check_clean()
+
+
+def _simulator(cwd: Path, log_name: str) -> NodeProcess:
+    return NodeProcess("simulator", "-p", "num_tasks:=2", "-p", "horizon:=20", "-p", "diagnostics_period_s:=0.2",
+                       cwd=cwd, log=cwd / log_name)
+
+
+def _policy(run_dir: Path, cwd: Path, log_name: str) -> NodeProcess:
+    return NodeProcess("policy", "-p", f"checkpoint:={run_dir}", "-p", "diagnostics_period_s:=0.2",
+                       cwd=cwd, log=cwd / log_name)
+
+
+def test_policy_and_simulator_in_any_start_order_and_restarts_never_stall(run_dir, client, processes, tmp_path):
+    c = client()
+
+    def flows(what: str, *procs: NodeProcess, n: int = 15) -> None:
+        start = c.transitions
+        c.spin_until(lambda: c.transitions >= start + n, f"{n} lockstep steps: {what}", timeout=40, procs=procs)
+
+    # Simulator first: it waits for an observation subscriber; the policy starts by hand later.
+    sim = _simulator(tmp_path, "sim0.log")
+    processes.append(sim)
+    c.spin_until(lambda: (d := c.last_diag("simulator")) is not None and "subscriber" in d[1],
+                 "the simulator waiting for a subscriber", procs=(sim,))
+    policy = _policy(run_dir, tmp_path, "policy0.log")
+    processes.append(policy)
+    flows("simulator started first", sim, policy)
+
+    # Ctrl-C the policy while the simulator waits on it: the simulator reports the stall, a restarted
+    # policy (VOLATILE subscriber, so no latched replay) gets the waiting observation again.
+    for k, stop in enumerate(("sigint", "sigkill", "sigint")):
+        if stop == "sigint":
+            policy.stop_and_check_clean()
+        else:
+            policy.kill()
+        c.spin_until(lambda: (d := c.last_diag("simulator")) is not None and d[0] == 1
+                     and d[1].startswith("waiting for an action"), "the simulator's WARN for the stall", procs=(sim,))
+        policy = _policy(run_dir, tmp_path, f"policy{k + 1}.log")
+        processes.append(policy)
+        flows(f"policy restarted after {stop}", sim, policy)
+    assert int(c.last_diag("simulator")[2]["resent_observations"]) >= 3
+
+    # Policy first: a new simulator started after it.
+    sim.stop_and_check_clean()
+    sim = _simulator(tmp_path, "sim1.log")
+    processes.append(sim)
+    flows("policy started first", sim, policy)
+    d = c.last_diag("policy")
+    assert d[0] == 0 and d[1] == "serving head 0", d
+    policy.stop_and_check_clean()
+    sim.stop_and_check_clean()
+
+
+def test_the_policy_reports_an_observation_that_waits_and_answers_it_when_a_checkpoint_comes(
+        run_dir, client, processes, rclpy_context, tmp_path):
+    """No checkpoint yet (a learner that has not announced one): the observation waits, /diagnostics say
+    ERROR with how long, and the first announcement answers it; the lockstep loop never stalls."""
+    sim = _simulator(tmp_path, "sim.log")
+    policy = NodeProcess("policy", "-p", f"checkpoint_roots:=[{run_dir}]", "-p", "diagnostics_period_s:=0.2",
+                         cwd=tmp_path, log=tmp_path / "policy.log")
+    processes.extend([sim, policy])
+    c = client()
+    c.spin_until(lambda: (d := c.last_diag("policy")) is not None and d[0] == 2 and "waits unanswered" in d[1],
+                 "the policy's ERROR for a waiting observation", procs=(sim, policy))
+    announcer = Node("announcer", context=rclpy_context)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub = announcer.create_publisher(String, "checkpoint", latched)   # as the learner announces (latched)
+    pub.publish(String(data=json.dumps({"path": str(run_dir / "task_01")})))
+    try:
+        start = c.transitions
+        c.spin_until(lambda: c.transitions >= start + 10, "steps after the checkpoint came", procs=(sim, policy))
+        c.spin_until(lambda: c.last_diag("policy")[0] == 0, "the policy's OK", procs=(sim, policy))
+        assert int(c.last_diag("policy")[2]["answered_late"]) == 1
+    finally:
+        announcer.destroy_node()
+    policy.stop_and_check_clean()
+    sim.stop_and_check_clean()
+
+
+def _launch_like(cwd: Path, params: Path) -> dict[str, NodeProcess]:
+    """What launch/continual.launch.py starts, each node with the profile's parameter file, in one cwd."""
+    nodes = {"learner": ("learner", ["-r", "__node:=learner"]),
+             "eval_policy": ("policy", ["-r", "__node:=policy", "-r", "__ns:=/eval", "-r", "checkpoint:=/checkpoint"]),
+             "eval_simulator": ("simulator", ["-r", "__node:=simulator", "-r", "__ns:=/eval"]),
+             "recorder": ("recorder", ["-r", "__node:=recorder"]),
+             "simulator": ("simulator", ["-r", "__node:=simulator"]),
+             "collector": ("collector", ["-r", "__node:=collector"])}
+    return {key: NodeProcess(exe, *remaps, "--params-file", str(params), cwd=cwd, log=cwd / f"{key}.log")
+            for key, (exe, remaps) in nodes.items()}
+
+
+def test_the_launch_files_nodes_learn_every_task_from_the_profiles_relative_paths(rclpy_context, processes, tmp_path):
+    params = ROOT / "config" / "pipeline_test.yaml"
+    nodes = _launch_like(tmp_path, params)
+    processes.extend(nodes.values())
+    watcher = Node("watcher", context=rclpy_context)
+    latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    checkpoints: list[dict] = []
+    active: list[dict] = []
+    watcher.create_subscription(String, "/checkpoint", lambda m: checkpoints.append(json.loads(m.data)), latched)
+    watcher.create_subscription(String, "/eval/policy/active", lambda m: active.append(json.loads(m.data)), latched)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(watcher)
+    try:
+        deadline = time.monotonic() + 300
+        while not (len(checkpoints) >= 2 and any(a.get("num_tasks") == 2 for a in active)):
+            for p in nodes.values():
+                assert p.alive(), f"{p.name} exited ({p.proc.returncode}):\n{p.output()[-3000:]}"
+            assert time.monotonic() < deadline, (
+                "the pipeline did not learn both tasks; learner log:\n" + nodes["learner"].output()[-3000:])
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown()
+        watcher.destroy_node()
+    run = tmp_path / "runs" / "continual"
+    assert sorted(p.name[:7] for p in (run / "datasets").glob("*.mcap")) == ["task000", "task001"]
+    assert [c["num_tasks"] for c in checkpoints[:2]] == [1, 2]
+    assert Path(checkpoints[1]["path"]).is_relative_to(run / "checkpoints")
+    # Ctrl-C under launch: every node gets two SIGINTs; each exits 0 without a traceback.
+    for p in nodes.values():
+        p.interrupt_like_launch(gap_s=0.0)
+    for p in nodes.values():
+        code = p.wait(30)
+        out = p.output()
+        assert code == 0 and "Traceback" not in out, f"{p.name}: exit {code}\n{out[-3000:]}"
