@@ -36,8 +36,9 @@ class NodeProcess:
         command = " ".join([f". {ROOT / 'install' / 'local_setup.bash'} && exec {INSTALL_LIB / executable}",
                             "--ros-args", *ros_args])
         self._out = open(log, "w")
+        # A process group of its own, as a terminal gives a command: Ctrl-C reaches the node and its children.
         self.proc = subprocess.Popen(["bash", "-c", command], cwd=cwd, env=subprocess_env(), stdout=self._out,
-                                     stderr=subprocess.STDOUT, text=True)
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -48,14 +49,19 @@ class NodeProcess:
         return self.log.read_text(errors="replace")
 
     def interrupt_like_launch(self, gap_s: float = 0.05) -> None:
-        """Ctrl-C under `ros2 launch`: SIGINT from the terminal, then launch's own SIGINT to the node."""
+        """Ctrl-C under `ros2 launch`: the terminal's SIGINT to the process group (the node and, for the
+        learner, its worker), then launch's own SIGINT to the node."""
         if self.alive():
-            self.proc.send_signal(signal.SIGINT)
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
             time.sleep(gap_s)
         if self.alive():
             self.proc.send_signal(signal.SIGINT)
 
     def kill(self) -> None:
+        """`kill -9` of the node (its children notice: the learner's worker dies with its parent)."""
         if self.alive():
             self.proc.send_signal(signal.SIGKILL)
         self.proc.wait(timeout=10)

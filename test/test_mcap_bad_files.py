@@ -203,6 +203,41 @@ def test_bad_flag_values(tmp_path: Path):
         read_dataset(path)
 
 
+@pytest.mark.parametrize("field, index, value, shown", [
+    ("reward", 0, 3.5e38, r"reward=3\.5e\+38: has a value beyond float32's range"),
+    ("next_obs", 2, np.nan, r"next_obs=nan: contains NaN or inf"),
+    ("obs", 0, -np.inf, r"obs=-inf: contains NaN or inf"),
+    ("seq", 0, 1e300, r"seq=1e\+300: must be a whole number")], ids=["reward-overflow", "next_obs-nan", "obs-inf",
+                                                                    "seq-huge"])
+def test_values_no_model_can_take_name_the_transition(tmp_path: Path, field, index, value, shown):
+    v = vectors(10)
+    v[6, LAYOUT.offsets[field] + index] = value
+    path = tmp_path / "values.mcap"
+    w = DatasetWriter(path, SPEC)
+    w.write_task()
+    w.write_rows(cdr.encode_transitions(cdr.transition_cdr(LAYOUT), v), np.arange(10))   # trusted path: unchecked
+    w.finish()
+    with pytest.raises(DatasetError, match=rf"values\.mcap: transition 6 has {shown}"):
+        read_dataset(path)
+
+
+def test_the_recording_path_refuses_and_counts_rows_with_such_values(tmp_path: Path):
+    """What arrives over DDS (`write_raw`, the recorder's path) is checked row by row: the bad rows are
+    refused and counted, the rest is written, and the finished file loads."""
+    v = vectors(10)
+    v[3, LAYOUT.offsets["reward"]] = np.nan
+    v[7, LAYOUT.offsets["obs"]] = -1e300
+    rows = cdr.encode_transitions(cdr.transition_cdr(LAYOUT), v)
+    path = tmp_path / "recorded.mcap"
+    w = DatasetWriter(path, SPEC)
+    w.write_task()
+    assert w.write_raw([r.tobytes() for r in rows], np.arange(10)) == 2
+    assert "obs" in w.last_error or "reward" in w.last_error
+    w.finish()
+    data = read_dataset(path)
+    assert len(data) == 8 and np.all(np.isfinite(data.rewards)) and np.all(np.abs(data.obs) < 1e30)
+
+
 def test_writer_refuses_rows_of_another_layout(tmp_path: Path):
     w = DatasetWriter(tmp_path / "w.mcap", SPEC)
     w.write_rows(cdr.encode_transitions(cdr.transition_cdr(LAYOUT), vectors(3)), np.arange(3))

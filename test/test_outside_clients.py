@@ -172,7 +172,8 @@ def test_policy_and_simulator_in_any_start_order_and_restarts_never_stall(run_di
         policy = _policy(run_dir, tmp_path, f"policy{k + 1}.log")
         processes.append(policy)
         flows(f"policy restarted after {stop}", sim, policy)
-    assert int(c.last_diag("simulator")[2]["resent_observations"]) >= 3
+    c.spin_until(lambda: int(c.last_diag("simulator")[2]["resent_observations"]) >= 3,
+                 "the simulator's count of resent observations", procs=(sim,))
 
     # Policy first: a new simulator started after it.
     sim.stop_and_check_clean()
@@ -257,3 +258,71 @@ def test_the_launch_files_nodes_learn_every_task_from_the_profiles_relative_path
         code = p.wait(30)
         out = p.output()
         assert code == 0 and "Traceback" not in out, f"{p.name}: exit {code}\n{out[-3000:]}"
+
+
+def _damaged_copy(run_dir: Path, tmp_path: Path) -> Path:
+    """A complete checkpoint whose behavior weights were overwritten (a disk fault, a bad copy)."""
+    import shutil
+
+    bad = tmp_path / "damaged" / "task_01"
+    shutil.copytree(run_dir / "task_01", bad)
+    (bad / "behavior.pt").write_bytes(b"not a torch file" * 64)
+    return bad
+
+
+def _set(node: Node, target: str, name: str, value):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    pc = AsyncParameterClient(node, target)
+    assert pc.wait_for_services(timeout_sec=20.0), f"{target}'s parameter services"
+    future = pc.set_parameters([Parameter(name, value=value)])
+    node.spinner.spin_until_future_complete(future, timeout_sec=30.0)
+    result = future.result().results[0]
+    got = pc.get_parameters([name])
+    node.spinner.spin_until_future_complete(got, timeout_sec=10.0)
+    value_msg = got.result().values[0]
+    shown = {1: value_msg.bool_value, 2: value_msg.integer_value, 3: value_msg.double_value,
+             4: value_msg.string_value}.get(value_msg.type)
+    return result, shown
+
+
+def test_run_time_parameter_sets_are_refused_with_the_reason_or_applied(run_dir, client, processes, tmp_path):
+    # The shipped parameter file by its relative path from the package root, as a user's shell has it.
+    sim = NodeProcess("simulator", "--params-file", "config/simulator.yaml", "-p", "diagnostics_period_s:=0.2",
+                      cwd=ROOT, log=tmp_path / "sim.log")
+    policy = _policy(run_dir, tmp_path, "policy.log")
+    processes.extend([sim, policy])
+    c = client()
+    c.spin_until(lambda: c.transitions >= 5, "steps from the shipped simulator.yaml", procs=(sim, policy))
+    for name, value, reason in (("family", "nosuchfamily", "unknown task family"),
+                                ("num_tasks", 9, "has 5 reference tasks"),
+                                ("family", "hopper_vel", "no effect while task_file is set")):
+        result, shown = _set(c, "/simulator", name, value)
+        assert not result.successful and reason in result.reason, (name, result.reason)
+        assert shown == {"family": "halfcheetah_vel", "num_tasks": 0}[name]
+    assert sim.output().count("task 1/5") == 1, sim.output()   # refused: the task was not restarted
+
+    bad = _damaged_copy(run_dir, tmp_path)
+    result, shown = _set(c, "/policy", "checkpoint", str(bad))
+    assert not result.successful and str(bad) in result.reason and "failed to load" in result.reason, result.reason
+    assert shown == str(run_dir), shown                      # still what is in service
+    result, shown = _set(c, "/policy", "task_index", 5)
+    assert not result.successful and "not learned" in result.reason, result.reason
+    result, shown = _set(c, "/policy", "checkpoint", str(run_dir / "task_00"))
+    assert result.successful, result.reason
+    assert shown == str((run_dir / "task_00").resolve())
+    start = c.transitions
+    c.spin_until(lambda: c.transitions >= start + 5, "steps with the checkpoint set at run time", procs=(sim, policy))
+    policy.stop_and_check_clean()
+    sim.stop_and_check_clean()
+
+
+def test_a_damaged_checkpoint_at_start_up_is_one_line_naming_the_file(run_dir, tmp_path):
+    bad = _damaged_copy(run_dir, tmp_path)
+    policy = NodeProcess("policy", "-p", f"checkpoint:={bad}", cwd=tmp_path, log=tmp_path / "policy.log")
+    code = policy.wait(60)
+    out = policy.output()
+    assert code == 1, out
+    assert "Traceback" not in out and f"checkpoint {bad} failed to load" in out, out
+    assert len([line for line in out.splitlines() if "failed to load" in line]) == 1, out

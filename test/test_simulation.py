@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from cugro_ros.core.simulation import ActionError, TaskSimulator
-from cugro_ros.core.tasks import TaskSpec
+from cugro_ros.core.simulation import ActionError, SimulationDiverged, TaskSimulator
+from cugro_ros.core.tasks import TaskSpec, reference_tasks
 
 
 def _spec(horizon=5):
@@ -45,3 +45,21 @@ def test_clipping_mode():
     sim = TaskSimulator(_spec(), seed=0, clip_actions=True)
     t = sim.step(np.full(6, 3.0))
     np.testing.assert_array_equal(t.action, np.ones(6))
+
+
+def test_a_diverged_step_is_dropped_and_a_new_episode_starts(monkeypatch):
+    sim = TaskSimulator(reference_tasks("hopper_vel", 1, horizon=20)[0], seed=4)
+    sim.step(np.zeros(3))
+    real_step = sim.env.step
+
+    def blow_up(action):
+        obs, reward, terminated, truncated, info = real_step(action)
+        return np.full_like(obs, np.nan), reward, terminated, truncated, info
+
+    monkeypatch.setattr(sim.env, "step", blow_up)
+    with pytest.raises(SimulationDiverged, match="episode 0 step 1 .* episode 1 started"):
+        sim.step(np.zeros(3))
+    monkeypatch.setattr(sim.env, "step", real_step)
+    t = sim.step(np.zeros(3))
+    assert (t.seq, t.episode, t.step) == (1, 1, 0) and np.all(np.isfinite(sim.pack(t)))
+    sim.close()

@@ -30,6 +30,7 @@ import json
 import os
 import queue
 import shutil
+import signal
 import sys
 import threading
 import time
@@ -346,7 +347,6 @@ def _die_with_parent() -> bool:
         return True
     try:
         import ctypes
-        import signal
 
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)   # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
@@ -356,6 +356,9 @@ def _die_with_parent() -> bool:
 
 def main() -> int:
     """Serve learn jobs from stdin until EOF (the node closed the pipe or died)."""
+    # The node stops us by closing stdin (or cancelling the job). A Ctrl-C reaches the whole process
+    # group (the terminal under `ros2 launch` / `ros2 run`): it is the node's to act on, not ours.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if not _die_with_parent():
         return 0
     protocol = os.fdopen(os.dup(1), "w", buffering=1)

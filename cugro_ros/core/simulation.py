@@ -49,6 +49,10 @@ class Transition:
         return self.terminated or self.truncated
 
 
+class SimulationDiverged(ArithmeticError):
+    """The env returned a NaN/inf observation or reward; the step is dropped and a new episode started."""
+
+
 class TaskSimulator:
     def __init__(self, spec: TaskSpec, seed: int = 0, clip_actions: bool = False):
         self.spec = spec
@@ -94,6 +98,12 @@ class TaskSimulator:
         a = self.check_action(action)
         next_obs, reward, terminated, truncated, _ = self.env.step(a)
         next_obs = np.asarray(next_obs, dtype=np.float64)
+        if not (np.all(np.isfinite(next_obs)) and np.isfinite(reward)):
+            # Nothing non-finite may leave the simulator: this step is dropped, the episode restarted.
+            episode, step = self.episode, self.step_in_episode
+            self._new_episode()
+            raise SimulationDiverged(f"{self.spec.env_id} diverged at episode {episode} step {step} (NaN/inf "
+                                     f"observation or reward): step dropped, episode {self.episode} started")
         self.episode_return += float(reward)
         t = Transition(self.seq, self.episode, self.step_in_episode, self.obs, a, float(reward), next_obs,
                        bool(terminated), bool(truncated), self.episode_return)

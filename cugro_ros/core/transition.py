@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cugro_ros.core.finite import FLOAT32_MAX, ObservationError
+
 # Field order on the wire; `seq` counts transitions per simulator run so a reader can detect loss.
 FIELD_ORDER = ("seq", "episode", "step", "obs", "action", "reward", "next_obs", "terminated", "truncated")
 VECTOR_FIELDS = ("obs", "action", "next_obs")
@@ -78,3 +80,37 @@ class TransitionLayout:
         o, s = self.offsets, self.sizes
         return {name: data[..., o[name]:o[name] + s[name]] if name in VECTOR_FIELDS else data[..., o[name]]
                 for name in FIELD_ORDER}
+
+    def value_problems(self, data: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
+        """Values no dataset or agent may take, in a (width,) vector or an (N, width) block:
+        (field, reason, (N,) mask of the rows) for each field with a bad row.
+
+        seq/episode/step: whole numbers in [0, 2^53) (`bad_counter`); terminated/truncated: 0 or 1
+        (`bad_flag`); obs, action, reward, next_obs: finite (`not_finite`) and inside float32's range
+        (`overflow`, core/finite.py: the networks compute in float32).
+        """
+        f = self.unpack(np.atleast_2d(data))
+        found = []
+        with np.errstate(invalid="ignore"):
+            for name in ("seq", "episode", "step"):
+                v = f[name]
+                found.append((name, "bad_counter", ~((v >= 0) & (v < 2.0 ** 53) & (v == np.floor(v)))))
+            for name in ("terminated", "truncated"):
+                found.append((name, "bad_flag", (f[name] != 0.0) & (f[name] != 1.0)))
+            for name in ("obs", "action", "reward", "next_obs"):
+                v = f[name].reshape(len(f[name]), -1)
+                finite = np.isfinite(v)
+                found.append((name, "not_finite", ~finite.all(axis=1)))
+                found.append((name, "overflow", (finite & (np.abs(v) > FLOAT32_MAX)).any(axis=1)))
+        return [(name, reason, mask) for name, reason, mask in found if mask.any()]
+
+    def check_values(self, data: np.ndarray) -> None:
+        """`value_problems` as an error: raises ObservationError (a ValueError) with the first problem's reason."""
+        problems = self.value_problems(data)
+        if problems:
+            name, reason, _ = problems[0]
+            raise ObservationError(f"transition field '{name}': {VALUE_RULES[reason]}", reason)
+
+
+VALUE_RULES = {"bad_counter": "must be a whole number in [0, 2^53)", "bad_flag": "must be 0 or 1",
+               "not_finite": "contains NaN or inf", "overflow": "has a value beyond float32's range"}

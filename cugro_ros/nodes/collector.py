@@ -114,6 +114,7 @@ class TaskRun:
     config: CollectConfig
     loop: AgentLoop
     progress: Progress
+    seed: int                                # the collector's seed when the task began (the agent's)
     started: float = dataclasses.field(default_factory=time.perf_counter)
     awaiting: np.ndarray | None = None       # the action sent, until its transition is in
     pending_obs: np.ndarray | None = None    # an observation that arrived before that transition
@@ -137,6 +138,7 @@ class CollectorNode(Node):
             self.destroy_node()
             raise
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
         torch.set_num_threads(1)
 
         self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
@@ -158,7 +160,8 @@ class CollectorNode(Node):
         self._want_next = False
         self._next_future = None
         self._counts = {"bad_tasks": 0, "bad_observations": 0, "bad_transitions": 0, "ignored_transitions": 0,
-                        "abandoned_tasks": 0, "failed_tasks": 0}
+                        "abandoned_tasks": 0, "failed_tasks": 0, "task_restarts": 0, "non_finite_actions": 0}
+        self._collection_over = False
         self._diag_last = (time.monotonic(), 0, 0)
         self.create_timer(self._params.diagnostics_period_s, self._on_diagnostics)
         self.create_timer(POLL_PERIOD_S, self._on_poll)
@@ -205,6 +208,16 @@ class CollectorNode(Node):
         self._params, self._config = new, config
         return SetParametersResult(successful=True)
 
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        """What a finished collection does with `exit_when_done` / `request_next_task` set after it ended."""
+        names = {p.name for p in params}
+        if self.state != self.DONE:
+            return                      # read when the current task is reported
+        if "exit_when_done" in names and self._params.exit_when_done and self._collection_over:
+            self.finished = True
+        if "request_next_task" in names and self._params.request_next_task and not self._collection_over:
+            self._want_next = True
+
     # ---------------------------------------------------------------------------------------
     # Topics
 
@@ -216,7 +229,17 @@ class CollectorNode(Node):
             self.get_logger().error(f"ignored a bad task spec on '{common.TASK_TOPIC}': {exc}")
             return
         if self.task_run is not None and spec == self.task_run.spec:
-            return  # the same spec again (a latched re-delivery)
+            # DDS delivers a sample once per reader: the same spec again is the simulator restarting the
+            # task (`~/reset`, a restart parameter, a new simulator). It dropped the action in flight, so
+            # nothing is awaited any more; the agent and its buffer carry on.
+            if self.state == self.COLLECTING:
+                run = self.task_run
+                run.awaiting = run.pending_obs = self._unsent_action = None
+                run.last_seq = -1
+                self._counts["task_restarts"] += 1
+                self.get_logger().info(f"task {spec.describe()} restarted by the simulator: the stream starts "
+                                       "again, the agent carries on")
+            return
         if self.state == self.COLLECTING:
             self._counts["abandoned_tasks"] += 1
             self.get_logger().warning(f"task switched to {spec.describe()} after {self.task_run.loop.steps} of "
@@ -228,7 +251,7 @@ class CollectorNode(Node):
         label = f"{spec.describe()} {loop.agent.kind}"
         progress = Progress(config.steps, label, bar=False, sink=self.get_logger().info,
                             every_s=self._params.log_period_s)
-        self.task_run = TaskRun(spec, config, loop, progress)
+        self.task_run = TaskRun(spec, config, loop, progress, seed=self._params.seed)
         self.state = self.COLLECTING
         self.get_logger().info(f"task {spec.describe()}: {loop.agent.kind} from scratch (seed "
                                f"{task_seed(self._params.seed, spec.index)}), {config.steps} steps, "
@@ -266,6 +289,11 @@ class CollectorNode(Node):
     def _act(self, obs: np.ndarray) -> None:
         run = self.task_run
         action = run.loop.act(obs)
+        if not np.all(np.isfinite(action)):
+            # A diverged agent: never published (the simulator would refuse it and lockstep would wait).
+            self._counts["non_finite_actions"] += 1
+            self.get_logger().error("the agent's action is not finite: not sent", throttle_duration_sec=1.0)
+            return
         run.awaiting = action
         if self._action_pub.get_subscription_count() == 0:
             # Not matched with the simulator's `action` subscription yet: published now, the action
@@ -284,9 +312,16 @@ class CollectorNode(Node):
             if (layout.obs_dim, layout.act_dim) != (run.loop.obs_dim, run.loop.act_dim):
                 raise ValueError(f"layout obs {layout.obs_dim}/action {layout.act_dim}, task {run.spec.describe()} "
                                  f"has {run.loop.obs_dim}/{run.loop.act_dim}")
+            layout.check_values(vector)   # NaN, float32 overflow, non-integer counters, flags other than 0/1
         except ValueError as exc:
             self._counts["bad_transitions"] += 1
             self.get_logger().warning(f"ignored a bad transition: {exc}", throttle_duration_sec=1.0)
+            # If it stood for the answer to our action, the simulator has stepped: waiting for another
+            # transition would stall lockstep. The next observation (maybe already here) is answered.
+            run.awaiting = None
+            if run.pending_obs is not None:
+                obs, run.pending_obs = run.pending_obs, None
+                self._act(obs)
             return
         f = layout.unpack(vector)
         seq = int(f["seq"])
@@ -345,7 +380,7 @@ class CollectorNode(Node):
             behavior, random = (e.returns for e in run.evaluations)
             extra = {"transport": "ros2 topics", "node": self.get_fully_qualified_name(),
                      "foreign_transitions": run.foreign, "seq_gaps": run.seq_gaps}
-            dataset = finish_dataset(run.spec, run.loop, run.config, self._params.seed, run.wall,
+            dataset = finish_dataset(run.spec, run.loop, run.config, run.seed, run.wall,
                                      source="collector node", extra=extra, returns=(behavior, random))
             output_dir = self._params.output_dir
             path = os.path.abspath(save_dataset(dataset, output_dir)) if output_dir else ""
@@ -399,6 +434,7 @@ class CollectorNode(Node):
                 self.get_logger().info(f"next task requested: {response.message}")
 
     def _all_done(self, why: str) -> None:
+        self._collection_over = True
         self.get_logger().info(f"collection finished: {why}")
         if self._params.exit_when_done:
             self.finished = True
@@ -428,6 +464,8 @@ class CollectorNode(Node):
                        "awaiting_transition": run.awaiting is not None}
         values |= self._counts
         level = 1 if any(self._counts[k] for k in ("bad_observations", "bad_transitions", "failed_tasks")) else 0
+        if self._counts["non_finite_actions"]:
+            level = 2   # the agent diverged: nothing more will be sent for this task
         self._diag_pub.publish(common.diagnostic_status(self, self.state, values, level))
 
     def destroy_node(self) -> None:

@@ -37,7 +37,6 @@ import dataclasses
 import json
 import os
 import queue
-import signal
 import subprocess
 import sys
 import tempfile
@@ -255,6 +254,7 @@ class LearnerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._staged: tuple[LearnerParams, dict[str, Any]] | None = None
+        self._last_announcement: String | None = None
 
         self.counts: Counter[str] = Counter()
         self.refused: Counter[str] = Counter({r: 0 for r in REASONS})
@@ -355,6 +355,11 @@ class LearnerNode(Node):
             self._announce_latest()
             self.get_logger().info(f"checkpoint_dir is now {self._params.run_dir} "
                                    f"({len(self.learned)} task(s) learned)")
+        if self._params.stream_path != old.stream_path and self.recording is not None:
+            # Read when the recording opens its next file, so that `stream_dir` tells where streams go.
+            self.recording.config.output_dir = str(self._params.stream_path)
+        if self._params.learn_announced and not old.learn_announced and self._last_announcement is not None:
+            self._on_dataset(self._last_announcement)
 
     # ---------------------------------------------------------------------------------------
     # Ledger
@@ -405,6 +410,7 @@ class LearnerNode(Node):
     # Requests
 
     def _on_dataset(self, msg: String) -> None:
+        self._last_announcement = msg      # kept: turning learn_announced on later learns what it lists
         if not self._params.learn_announced:
             return
         try:
@@ -416,7 +422,7 @@ class LearnerNode(Node):
                 raise ValueError("'datasets' must be a list of paths")
         except ValueError as exc:
             self.counts["bad_requests"] += 1
-            self.get_logger().warn(f"ignored a bad announcement on '{common.DATASET_TOPIC}': {exc}")
+            self.get_logger().warning(f"ignored a bad announcement on '{common.DATASET_TOPIC}': {exc}")
             return
         # Every file finished so far, in order, then the announced one: a restarted learner catches up.
         paths = [p for p in listed if isinstance(p, str) and p != payload["path"]] + [payload["path"]]
@@ -432,7 +438,7 @@ class LearnerNode(Node):
                 raise ValueError("a request is {\"paths\": [FILE, ...]} (the files of one task) or a bare path")
         except (ValueError, AttributeError) as exc:
             self.counts["bad_requests"] += 1
-            self.get_logger().warn(f"ignored a bad request on '{LEARN_TOPIC}': {exc}")
+            self.get_logger().warning(f"ignored a bad request on '{LEARN_TOPIC}': {exc}")
             return
         self.request(paths, source="request")
 
@@ -451,11 +457,11 @@ class LearnerNode(Node):
                     specs.append(spec)
             except PathRefused as exc:
                 self.refused[exc.reason] += 1
-                self.get_logger().warn(f"refused dataset path from {source} ({exc.reason}): {exc}")
+                self.get_logger().warning(f"refused dataset path from {source} ({exc.reason}): {exc}")
                 return False
         if any(s != specs[0] for s in specs):
             self.counts["bad_requests"] += 1
-            self.get_logger().warn(f"refused a {source}: the files hold different tasks "
+            self.get_logger().warning(f"refused a {source}: the files hold different tasks "
                                    f"({', '.join(s.describe() for s in specs)}); one request is one task")
             return False
         spec, files = specs[0].to_dict(), [str(p) for p in resolved]
@@ -488,7 +494,7 @@ class LearnerNode(Node):
     # Worker and jobs
 
     def _start_worker(self) -> None:
-        self.worker = Worker(lambda text: self.get_logger().warn(text))
+        self.worker = Worker(lambda text: self.get_logger().warning(text))
         self.state = self.STARTING
         self.get_logger().info(f"learning worker process {self.worker.pid} starting")
 
@@ -564,7 +570,7 @@ class LearnerNode(Node):
         seconds = time.monotonic() - job["started"]
         if cancelled:
             self.counts["cancelled"] += 1
-            self.get_logger().warn(f"learning {describe} cancelled after {seconds:.1f} s; its last phase checkpoint "
+            self.get_logger().warning(f"learning {describe} cancelled after {seconds:.1f} s; its last phase checkpoint "
                                    "is kept (a new request for the same files resumes it)")
         elif error:
             self.counts["failed"] += 1
@@ -694,14 +700,9 @@ class LearnerNode(Node):
         super().destroy_node()
 
 
-def _ignore_sigint(node: Node) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)   # a second Ctrl-C must not break the clean stop
-
-
 def main(args: list[str] | None = None) -> int:
     """Init, spin until SIGINT/SIGTERM, stop the worker, shut down cleanly."""
-    return common.run_node("learner", LearnerNode, (ConfigError, TaskSpecError), 1, args=args,
-                           before_destroy=_ignore_sigint)
+    return common.run_node("learner", LearnerNode, (ConfigError, TaskSpecError), 1, args=args)
 
 
 if __name__ == "__main__":

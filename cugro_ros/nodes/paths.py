@@ -57,7 +57,8 @@ def confine(path: str, roots: Sequence[str | os.PathLike]) -> Path:
     lexically_inside = any(lexical.is_relative_to(r) for r in (*written, *resolved_roots))
     if not os.path.lexists(lexical):
         if lexically_inside:
-            raise PathRefused(f"path '{path}' does not exist", "missing")
+            shown = "" if given.is_absolute() else f" (relative: taken as '{lexical}', inside the first root)"
+            raise PathRefused(f"path '{path}' does not exist{shown}", "missing")
         raise PathRefused(f"path '{path}' is outside the allowed roots {shown_roots}", "outside_root")
     resolved = lexical.resolve()
     if any(resolved.is_relative_to(r) for r in resolved_roots):

@@ -20,9 +20,11 @@ Topics (names relative, see docs/pipeline.md):
 - `/diagnostics`: decision time per step (last, p50, p99, max over the period), counts of served
   and rejected observations by reason.
 
-Bad observations (wrong length, NaN/inf) are rejected, counted and reported; the node keeps
-serving. An observation that came while no policy or head was available is answered as soon as
-one is (lockstep simulators wait on it), unless the task changed meanwhile.
+`observation` is read RELIABLE/VOLATILE (any default publisher reaches it). Bad observations (wrong
+length, NaN/inf, beyond float32's range) are rejected, counted and reported, and no non-finite action
+is ever published; the node keeps serving. An observation that came while no policy or head was
+available is answered as soon as one is (lockstep simulators wait on it), unless the task changed
+meanwhile. Setting `checkpoint` loads it during the set request: a damaged one is refused there.
 """
 
 from __future__ import annotations
@@ -183,7 +185,10 @@ class PolicyNode(Node):
         self._action_msg = Float64MultiArray()
         self._decision_pub = (self.create_publisher(Float64, "~/decision_time", 100)
                               if self._params.publish_decision_time else None)
-        self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS)
+        # Latched, so a policy started after the simulator gets the current spec; a client that can only
+        # publish VOLATILE sets `qos_overrides./task.subscription.durability:=volatile` (docs/interfaces.md).
+        self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS,
+                                 qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_subscription(String, common.CHECKPOINT_TOPIC, self._on_checkpoint, common.ANNOUNCEMENT_QOS)
         # VOLATILE reliable: what a default-QoS publisher (robot driver, `ros2 topic pub`) offers; the
         # simulator resends a waiting observation to a late subscriber. `qos_overrides./<ns>/observation.

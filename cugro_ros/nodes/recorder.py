@@ -157,7 +157,9 @@ class RecorderNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Float64MultiArray, p.transition_topic, self._on_transition, self._stream_qos,
                                  raw=True)
-        self.create_subscription(String, p.task_topic, self._on_task, common.LATCHED_QOS, raw=True)
+        # Depth 10, not the publisher's 1: two task messages in a row (a switch right after a reset) must
+        # both reach the file logic (docs/interfaces.md).
+        self.create_subscription(String, p.task_topic, self._on_task, common.ANNOUNCEMENT_QOS, raw=True)
         self.create_subscription(String, p.returns_topic, self._on_returns, common.LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._last_diag = (time.monotonic(), 0, 0)

@@ -48,7 +48,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
 
-from cugro_ros.core.simulation import ACTION_REJECT_REASONS, ActionError, TaskSimulator
+from cugro_ros.core.simulation import ACTION_REJECT_REASONS, ActionError, SimulationDiverged, TaskSimulator
 from cugro_ros.core.task_sequence import family_sequence, load_task_file, resolve_task_file
 from cugro_ros.core.tasks import DEFAULT_HORIZON, FAMILIES, TaskSpec, TaskSpecError
 from cugro_ros.nodes import common
@@ -197,6 +197,7 @@ class SimulatorNode(Node):
         self._clipped = 0
         self._missed = 0
         self._stale = 0
+        self._diverged = 0
         self._sim_time_ns = 0
         self._paused = False
         self._sim: TaskSimulator | None = None
@@ -255,11 +256,11 @@ class SimulatorNode(Node):
             if any(p.name == "use_sim_time" and p.value for p in params):
                 raise ConfigError("use_sim_time must stay false for the simulator: it publishes /clock")
             cfg = dataclasses.replace(self._cfg, **changes)
+            tasks = build_sequence(cfg) if any(k in SEQUENCE_PARAMS for k in changes) else self._tasks
             unused = [k for k in FAMILY_PARAMS if k in changes and changes[k] != getattr(self._cfg, k)]
-            if cfg.task_file and unused:
+            if cfg.task_file and unused:   # valid (checked above), but not what is in effect
                 raise ConfigError(f"{', '.join(unused)} has no effect while task_file is set ('{cfg.task_file}'); "
                                   "set task_file to '' first (or in the same request)")
-            tasks = build_sequence(cfg) if any(k in SEQUENCE_PARAMS for k in changes) else self._tasks
             check_config(cfg, tasks)
         except (ConfigError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -391,7 +392,13 @@ class SimulatorNode(Node):
         self._step(self._held)
 
     def _step(self, action: np.ndarray) -> None:
-        t = self._sim.step(action)
+        try:
+            t = self._sim.step(action)
+        except SimulationDiverged as exc:
+            self._diverged += 1
+            self.get_logger().error(str(exc), throttle_duration_sec=1.0)
+            self._publish_observation()   # the new episode's first observation: lockstep goes on
+            return
         # One atomic message per step: (seq, episode, step, obs, action, reward, next_obs, flags).
         self._transition_msg.data = _float_array(self._sim.pack(t))
         self._transition_pub.publish(self._transition_msg)
@@ -506,6 +513,7 @@ class SimulatorNode(Node):
             "paused": self._paused,
             "observation_subscribers": self._obs_pub.get_subscription_count(),
             "resent_observations": self._resent,
+            "diverged_steps": self._diverged,
         }
         self._diag_pub.publish(common.diagnostic_status(self, message, values, level))
 

@@ -60,6 +60,7 @@ from cugro_ros.core.cugro.returns import ReturnStats, episode_cuts, monte_carlo_
 from cugro_ros.core.data import Dataset
 from cugro_ros.core.diffusion.models import BehaviorModel, StateModel
 from cugro_ros.core.diffusion.schedule import VPSchedule
+from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.normalize import MinMaxNormalizer
 from cugro_ros.core.tasks import TaskSpec, make_env
 
@@ -277,9 +278,11 @@ class CuGROLearner:
             raise LearnerError(f"{where}: dataset of {dataset.spec.describe()} has obs/action dims "
                                f"{dataset.obs_dim}/{dataset.act_dim}, the learner has "
                                f"{self.state_dim}/{self.action_dim}")
-        for name in ("obs", "actions", "rewards"):
-            if not np.all(np.isfinite(getattr(dataset, name))):
-                raise LearnerError(f"{where}: dataset of {dataset.spec.describe()} has non-finite values in '{name}'")
+        for name in ("obs", "actions", "rewards", "next_obs"):
+            try:
+                check_model_input(getattr(dataset, name), f"'{name}'")   # NaN/inf or beyond float32's range
+            except ObservationError as exc:
+                raise LearnerError(f"{where}: dataset of {dataset.spec.describe()}: {exc}") from None
 
     def _check_old_datasets(self, old: Sequence[Dataset] | None, count: int) -> list[Dataset]:
         if old is None or len(old) < count:

@@ -32,7 +32,7 @@ from cugro_ros.core.data import msg_defs
 from cugro_ros.core.data.dataset import Dataset, DatasetError
 from cugro_ros.core.data.mcap_writer import McapWriter
 from cugro_ros.core.tasks import TaskSpec
-from cugro_ros.core.transition import FIELD_ORDER, TransitionLayout
+from cugro_ros.core.transition import FIELD_ORDER, VALUE_RULES, TransitionLayout
 
 FORMAT_NAME = "cugro_ros.dataset"
 FORMAT_VERSION = "1"
@@ -164,7 +164,7 @@ class DatasetWriter:
 
     def write_raw(self, payloads: list[bytes], log_times: list[int] | np.ndarray,
                   publish_times: list[int] | np.ndarray | None = None) -> int:
-        """Serialized transitions as received; returns how many were rejected (wrong layout/size)."""
+        """Serialized transitions as received; returns how many were rejected (wrong layout/size, bad values)."""
         if not payloads:
             return 0
         if self.cdr is None:
@@ -194,6 +194,16 @@ class DatasetWriter:
             good[bad] = False
             rows, rejected = rows[good], rejected + len(bad)
             keep[np.flatnonzero(keep)[bad]] = False
+        if len(rows):
+            # Values no reader may load (NaN, float32 overflow, counters that are not whole numbers, flags
+            # other than 0/1): refused here, counted, so that a finished file always loads.
+            problems = self.cdr.layout.value_problems(cdr_mod.decode_transitions(self.cdr, rows))
+            if problems:
+                name, reason, _ = problems[0]
+                self.last_error = f"transition field '{name}' {VALUE_RULES[reason]}"
+                bad = np.any([mask for _, _, mask in problems], axis=0)
+                rows, rejected = rows[~bad], rejected + int(bad.sum())
+                keep[np.flatnonzero(keep)[bad]] = False
         self.rejected += rejected
         self._write_checked(rows, log_times[keep], publish_times[keep])
         return rejected

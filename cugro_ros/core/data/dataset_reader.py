@@ -31,7 +31,9 @@ from cugro_ros.core.data.dataset_format import (
     parse_qos_yaml,
 )
 from cugro_ros.core.data.mcap_reader import McapFile, McapFormatError
+from cugro_ros.core.finite import FLOAT32_MAX
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
+from cugro_ros.core.transition import VALUE_RULES
 
 PathLike = str | os.PathLike
 
@@ -157,18 +159,15 @@ def _read_file(path: PathLike, validate_crcs: bool) -> _FileData:
 
 
 def _check_values(fd: _FileData) -> dict[str, np.ndarray]:
+    """The rule every writer applies (`TransitionLayout.value_problems`): a file that breaks it names the row."""
+    problems = fd.cdr.layout.value_problems(fd.data)
     fields = fd.cdr.layout.unpack(fd.data)
-    for name in ("terminated", "truncated"):
-        v = fields[name]
-        if not np.all((v == 0.0) | (v == 1.0)):
-            k = int(np.flatnonzero((v != 0.0) & (v != 1.0))[0])
-            raise DatasetError(f"{fd.path}: transition {k} has {name}={v[k]}, expected 0 or 1")
-    for name in ("seq", "episode", "step"):
-        v = fields[name]
-        bad = ~((v >= 0) & (v == np.floor(v)) & (v < 2.0 ** 53))
-        if np.any(bad):
-            k = int(np.flatnonzero(bad)[0])
-            raise DatasetError(f"{fd.path}: transition {k} has {name}={v[k]}, expected a non-negative integer")
+    if problems:
+        name, reason, mask = problems[0]
+        k = int(np.flatnonzero(mask)[0])
+        row = np.atleast_1d(fields[name][k])
+        shown = row[0] if row.size == 1 else row[~np.isfinite(row) | (np.abs(row) > FLOAT32_MAX)][0]
+        raise DatasetError(f"{fd.path}: transition {k} has {name}={float(shown)!r}: {VALUE_RULES[reason]}")
     return fields
 
 
