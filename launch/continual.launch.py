@@ -14,9 +14,11 @@ The sequence runs by itself over the topics: the collector asks /simulator for t
 each one, the recorder announces each finished file, the learner learns it and announces the
 checkpoint, the policy node loads it. What `cugro pipeline` adds on top is the evaluation schedule
 (it drives /eval/simulator through every seen task after each checkpoint), the printed score matrix,
-results.json and the plots, and the end of the sequence (it stops the recorder after the last task,
-which finishes the last file; under launch, Ctrl-C does that). Paths in the profile are relative to
-the working directory of the launch.
+results.json and the plots, and the end of the sequence (it stops the nodes after the last
+evaluation; under launch, Ctrl-C does that, and every node exits 0). The recorder finishes and
+announces each task's file on the collector's report, the last one included, so every task is
+learned under launch too. Paths in the profile are relative to the working directory of the launch;
+announced paths are absolute. test/test_outside_clients.py starts these nodes as launch does.
 """
 
 from __future__ import annotations

@@ -157,6 +157,21 @@ def test_each_new_task_is_learned_once_in_order_and_announced(nodes, data_root, 
     assert not list((tmp_path / "ckpt").glob("*.partial"))
 
 
+def test_turning_learn_announced_on_learns_what_was_announced_meanwhile(nodes, data_root, tmp_path):
+    make, executor = nodes
+    learner = make(LearnerNode, config="test", config_overrides=TINY, checkpoint_dir=str(tmp_path / "ckpt"),
+                   dataset_roots=[str(data_root)], learn_announced=False)
+    probe = make(Probe)
+    d0, d1 = data_root / "task0.mcap", data_root / "task1.mcap"
+    probe.announce(d1, [d0, d1])
+    _spin_until(executor, lambda: learner._last_announcement is not None, "the announcement to arrive")
+    executor.spin_once(timeout_sec=0.2)
+    assert probe.checkpoints == [] and learner.counts["learned"] == 0
+    assert learner.set_parameters([Parameter("learn_announced", value=True)])[0].successful
+    _spin_until(executor, lambda: len(probe.checkpoints) == 2, "both announced tasks learned", 60)
+    assert [c["position"] for c in probe.checkpoints] == [0, 1]
+
+
 def test_training_runs_off_the_executor_reports_progress_and_can_be_cancelled(nodes, data_root, tmp_path):
     make, executor = nodes
     # behavior/state steps scale with the dataset: task 0 (60 rows) is quick, the big task 1 takes a while.

@@ -231,3 +231,26 @@ def test_parameters_are_validated_when_set(run_dir, harness_factory):
     h.spin_until(lambda: h.policy.served.path == (run_dir / "task_01").resolve(), "the parameter's checkpoint")
     assert h.policy.set_parameters([Parameter("task_index", value=1)])[0].successful
     assert h.act(_observations(1)[0]).shape == (6,)          # no task topic needed with task_index >= 0
+
+
+def test_a_checkpoint_parameter_set_is_loaded_before_it_is_accepted_and_shows_what_serves(run_dir, harness_factory,
+                                                                                         tmp_path):
+    root = tmp_path / "ckpt"
+    shutil.copytree(run_dir, root)
+    bad = root / "task_05"
+    shutil.copytree(root / "task_01", bad)
+    (bad / "behavior.pt").write_bytes(b"not a torch file")
+    h = harness_factory(checkpoint=str(root / "task_00"), follow_announcements=False)
+    result = h.policy.set_parameters([Parameter("checkpoint", value=str(bad))])[0]
+    assert not result.successful and str(bad) in result.reason and "behavior.pt" in result.reason
+    assert h.policy.get_parameter("checkpoint").value == str(root / "task_00")
+    # An announcement while announcements are not followed waits; following them loads the newest one,
+    # and `checkpoint` then names it (what is in service, whoever chose it).
+    h.probe.ckpt_pub.publish(common.json_msg({"path": str(root / "task_01")}))
+    h.spin_until(lambda: h.policy._last_announcement is not None, "the announcement to arrive")
+    assert h.policy.served.path == (root / "task_00").resolve()
+    assert h.policy.set_parameters([Parameter("follow_announcements", value=True)])[0].successful
+    h.spin_until(lambda: h.policy.served.path == (root / "task_01").resolve(), "the kept announcement loaded")
+    assert h.policy.get_parameter("checkpoint").value == str((root / "task_01").resolve())
+    result = h.policy.set_parameters([Parameter("task_index", value=2)])[0]
+    assert not result.successful and "not learned" in result.reason

@@ -66,7 +66,9 @@ def replay(*args: str) -> subprocess.Popen:
 def spin_while_running(executor, proc: subprocess.Popen, condition, timeout: float = 30.0) -> str:
     deadline = time.monotonic() + timeout
     while not condition() or proc.poll() is None:
-        assert time.monotonic() < deadline, "replay did not finish in time"
+        if time.monotonic() > deadline:
+            proc.kill()
+            raise AssertionError(f"replay did not finish in time (condition {condition()}):\n{proc.stdout.read()}")
         executor.spin_once(timeout_sec=0.01)
     out = proc.stdout.read()
     assert proc.returncode == 0, out

@@ -37,6 +37,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
@@ -144,7 +145,8 @@ class CollectorNode(Node):
         self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
         self._done_pub = self.create_publisher(String, DONE_TOPIC, common.LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS)
+        self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS,
+                                 qos_overriding_options=QoSOverridingOptions.with_default_policies())
         # VOLATILE: compatible with any reliable publisher; a lockstep simulator resends to a late joiner.
         self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.CONTROL_QOS)
         self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC, self._on_transition, common.STREAM_QOS)
@@ -210,9 +212,9 @@ class CollectorNode(Node):
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
         """What a finished collection does with `exit_when_done` / `request_next_task` set after it ended."""
-        names = {p.name for p in params}
-        if self.state != self.DONE:
-            return                      # read when the current task is reported
+        names = {p.name for p in params} & {"exit_when_done", "request_next_task"}
+        if not names or self.state != self.DONE:
+            return                      # (also QoS-override declarations) read when the current task is reported
         if "exit_when_done" in names and self._params.exit_when_done and self._collection_over:
             self.finished = True
         if "request_next_task" in names and self._params.request_next_task and not self._collection_over:

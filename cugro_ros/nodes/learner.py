@@ -51,6 +51,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
@@ -282,7 +283,8 @@ class LearnerNode(Node):
                                     durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
             self.create_subscription(String, common.TASK_TOPIC,
                                      lambda data: self._stream.append((0, data, time.time_ns())),
-                                     common.LATCHED_QOS, raw=True)
+                                     common.LATCHED_QOS, raw=True,
+                                     qos_overriding_options=QoSOverridingOptions.with_default_policies())
             self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC,
                                      lambda data: self._stream.append((1, data, time.time_ns())), stream_qos, raw=True)
         self._start_worker()

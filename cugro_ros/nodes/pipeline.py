@@ -9,11 +9,11 @@ the profile's parameter file, the same one launch/continual.launch.py passes:
 and then only watches and drives topics and services:
 
 1. the collector gathers task k through /simulator, the recorder writes it, and at the switch to
-   task k+1 (the collector calls /simulator/next_task) the recorder finishes the file and
-   announces it on /dataset; the learner learns it (while task k+1 is being collected) and
-   announces /checkpoint; the policy node hot-reloads it;
-2. after the last task's report the recorder is stopped (SIGINT finishes its file) and the learner
-   is asked for that file on /learner/learn;
+   task k+1 (the collector calls /simulator/next_task) the recorder finishes the file (on the
+   collector's report, `finish_on_report`) and announces it on /dataset; the learner learns it
+   (while task k+1 is being collected) and announces /checkpoint; the policy node hot-reloads it;
+2. after the last task's report the recorder is stopped (SIGINT finishes a file still open) and the
+   learner is asked for every file on /learner/learn;
 3. for each checkpoint k, once /eval/policy/active shows it in service (reloads held meanwhile via
    /eval/policy/hold), every task j <= k runs `eval_episodes` episodes through /eval/simulator
    (task_index := j restarts it, so episode e is reset with seed + e as in `cugro evaluate`), and

@@ -158,6 +158,7 @@ class PolicyNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._staged: tuple[PolicyParams, Served | None] | None = None
+        self._last_announcement: String | None = None
         self._reporting_checkpoint = False
 
         self.task: TaskSpec | None = None
@@ -271,6 +272,8 @@ class PolicyNode(Node):
             self.served.policy.set_acting(**self._acting_overrides())
         if served is None and (old.task_index, old.seed) != (new.task_index, new.seed):
             self._update_head()
+        if new.follow_announcements and not old.follow_announcements and self._last_announcement is not None:
+            self._on_checkpoint(self._last_announcement)
 
     def roots(self) -> list[Path]:
         if self._params.checkpoint_roots:
@@ -308,6 +311,7 @@ class PolicyNode(Node):
             raise ConfigError(f"checkpoint {path} failed to load: {type(exc).__name__}: {exc}") from None
 
     def _on_checkpoint(self, msg: String) -> None:
+        self._last_announcement = msg    # kept: turning follow_announcements on later loads the newest one
         if not self._params.follow_announcements:
             return
         try:

@@ -43,6 +43,7 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray, String
 
@@ -56,6 +57,9 @@ _TASK, _TRANSITION, _RETURNS = 0, 1, 2
 WRITER_BATCH = 500        # the writer thread wakes for this many queued messages...
 WRITER_PERIOD_S = 0.02    # ...or after this long
 WRITER_MAX_BATCH = 20000  # and takes at most this many per step
+# Latched, depth 10 (not the publisher's 1): two task messages in a row (a switch right after a
+# reset) must both reach the file logic.
+TASK_QOS = common.ANNOUNCEMENT_QOS
 GIL_SWITCH_INTERVAL_S = 0.001  # the executor thread waits at most this long for the writer to yield
 
 
@@ -157,9 +161,8 @@ class RecorderNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Float64MultiArray, p.transition_topic, self._on_transition, self._stream_qos,
                                  raw=True)
-        # Depth 10, not the publisher's 1: two task messages in a row (a switch right after a reset) must
-        # both reach the file logic (docs/interfaces.md).
-        self.create_subscription(String, p.task_topic, self._on_task, common.ANNOUNCEMENT_QOS, raw=True)
+        self.create_subscription(String, p.task_topic, self._on_task, TASK_QOS, raw=True,
+                                 qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_subscription(String, p.returns_topic, self._on_returns, common.LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._last_diag = (time.monotonic(), 0, 0)
@@ -228,7 +231,7 @@ class RecorderNode(Node):
                                transition_topic=self._topics["transition_topic"],
                                channel_metadata={  # this node's own subscription QoS, next to the offers
                                    self._topics["task_topic"]: {
-                                       "cugro_subscription_qos": qos_yaml([qos_to_dict(common.LATCHED_QOS)])},
+                                       "cugro_subscription_qos": qos_yaml([qos_to_dict(TASK_QOS)])},
                                    self._topics["transition_topic"]: {
                                        "cugro_subscription_qos": qos_yaml([qos_to_dict(self._stream_qos)])}})
 
