@@ -124,7 +124,8 @@ def test_replay_keeps_the_recorded_rate(rclpy_context, tmp_path: Path):
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(sink)
     try:
-        proc = replay(str(path), "--rate", "2", "--linger", "0", "--ack-timeout", "0.2")
+        # Acks waited for as long as a loaded machine needs (at 0.2 s the last messages were lost under load).
+        proc = replay(str(path), "--rate", "2", "--linger", "0", "--ack-timeout", "10")
         spin_while_running(executor, proc, lambda: len(sink.transitions) == 40)
     finally:
         sink.destroy_node()
@@ -140,3 +141,24 @@ def test_replay_refuses_an_unfinished_file(tmp_path: Path):
     proc = replay(str(path), "--wait-subscribers", "0")
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 1 and "cugro dataset recover" in out
+
+
+def test_rows_with_values_no_reader_may_take_are_not_published_and_are_counted(rclpy_context, tmp_path: Path):
+    """A file from before the recorder checked values (or edited by hand): its NaN / float32-overflow rows
+    never go out; the rest does, and the replay says how many it held back and why."""
+    ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=40)[0], 40, seed=3)
+    ds.rewards[5] = np.nan
+    ds.obs[9, 0] = 3.5e38
+    path = write_dataset(tmp_path / "hostile.mcap", ds)
+    sink = Sink(rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(sink)
+    try:
+        proc = replay(str(path), "--fast", "--linger", "0.5")
+        out = spin_while_running(executor, proc, lambda: len(sink.transitions) == 38)
+    finally:
+        sink.destroy_node()
+    assert "2 transition(s) with bad values not published" in out, out
+    assert "reward: not_finite" in out and "obs: overflow" in out, out
+    _, rows = recorded_payloads(path)
+    assert [b for _, b in sink.transitions] == [r for k, r in enumerate(rows) if k not in (5, 9)]

@@ -14,6 +14,9 @@ import argparse
 import math
 import sys
 import time
+from collections import Counter
+
+import numpy as np
 
 NAME = "replay"
 HELP = "publish recorded dataset files back onto their topics (recorded QoS, order and rate, or --fast)"
@@ -90,6 +93,8 @@ class _Replayer:
         self.publishers: dict[str, object] = {}
         self.reliable: dict[str, bool] = {}
         self.published = 0
+        self.skipped = 0
+        self.skipped_reasons: Counter[str] = Counter()
 
     def publisher(self, topic: str, type_name: str, qos_profiles: list[dict]):
         topic = self.remap.get(topic, topic)
@@ -129,6 +134,25 @@ class _Replayer:
             if self.reliable[topic] and not pub.wait_for_all_acked(Duration(seconds=self.args.ack_timeout)):
                 print(f"cugro replay: subscribers of {topic} did not acknowledge within {self.args.ack_timeout:g} s",
                       file=sys.stderr)
+
+    def bad_rows(self, path: str, rows) -> np.ndarray:
+        """Rows with values no reader may take (NaN, float32 overflow, bad counters/flags): never published,
+        counted and named (a file written before the recorder checked values, or edited by hand)."""
+        from cugro_ros.core.data import cdr as cdr_mod
+
+        if len(rows) == 0:
+            return np.zeros(0, dtype=bool)
+        layout_cdr = cdr_mod.parse_transition_header(rows[0].tobytes(), f"{path}: transition")
+        problems = layout_cdr.layout.value_problems(cdr_mod.decode_transitions(layout_cdr, rows))
+        bad = np.zeros(len(rows), dtype=bool)
+        for name, reason, mask in problems:
+            bad |= mask
+            self.skipped_reasons[f"{name}: {reason}"] += int(mask.sum())
+        if bad.any():
+            self.skipped += int(bad.sum())
+            print(f"cugro replay: {path}: {int(bad.sum())} transition(s) with bad values not published "
+                  f"({', '.join(f'{n} {r}' for n, r, _ in problems)})", file=sys.stderr)
+        return bad
 
     def replay_file(self, path: str, first: bool, progress) -> int:
         from cugro_ros.core.data import msg_defs
@@ -172,9 +196,12 @@ class _Replayer:
             publish_task(None if not tasks else tasks[0][0])  # the task message first
             for times, rows in f.iter_channel_blocks(tr.id):
                 times = times.tolist()
+                bad = self.bad_rows(path, rows)
                 for i in range(len(rows)):
                     if k < len(tasks) and tasks[k][0] <= times[i]:
                         publish_task(times[i])
+                    if bad[i]:
+                        continue
                     pace(times[i])
                     tr_pub.publish(rows[i].tobytes())
                     sent += 1
@@ -215,7 +242,9 @@ def run(args: argparse.Namespace) -> int:
         replayer.wait_acked()
         elapsed = time.monotonic() - started
         print(f"published {replayer.published} messages from {len(args.files)} file(s) in {elapsed:.2f} s "
-              f"({total / max(elapsed, 1e-9):.0f} transitions/s)")
+              f"({total / max(elapsed, 1e-9):.0f} transitions/s)"
+              + (f"; {replayer.skipped} transition(s) with bad values not published "
+                 f"({dict(replayer.skipped_reasons)})" if replayer.skipped else ""))
         time.sleep(max(0.0, args.linger))
     except (DatasetError, ValueError) as exc:
         print(f"cugro replay: {exc}", file=sys.stderr)

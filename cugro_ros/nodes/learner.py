@@ -256,6 +256,8 @@ class LearnerNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._staged: tuple[LearnerParams, dict[str, Any]] | None = None
         self._last_announcement: String | None = None
+        self._last_task_msg: bytes | None = None     # stream mode: the newest task message, raw
+        self._resume_task: bytes | None = None       # ... to start the file of a stream that resumes after idling
 
         self.counts: Counter[str] = Counter()
         self.refused: Counter[str] = Counter({r: 0 for r in REASONS})
@@ -624,6 +626,15 @@ class LearnerNode(Node):
         batch: list[bytes] = []
         times: list[int] = []
         rec = self.recording
+
+        def transitions() -> None:
+            if self._resume_task is not None and rec.current is None:
+                # The stream of the task whose file the idle timeout finished goes on: its spec is latched
+                # and will not come again, so the new file starts from it (nothing dropped as task-less).
+                rec.on_task(self._resume_task, times[0])
+            self._resume_task = None
+            rec.on_transitions(batch, times)
+
         while self._stream:
             kind, data, stamp = self._stream.popleft()
             if kind == 1:
@@ -631,11 +642,12 @@ class LearnerNode(Node):
                 times.append(stamp)
                 continue
             if batch:
-                rec.on_transitions(batch, times)
+                transitions()
                 batch, times = [], []
             rec.on_task(data, stamp)
+            self._last_task_msg, self._resume_task = data, None
         if batch:
-            rec.on_transitions(batch, times)
+            transitions()
             self._last_stream_time = time.monotonic()
         rec.tick()
         current = rec.current
@@ -645,6 +657,7 @@ class LearnerNode(Node):
                                    f"{current.spec.describe()} ends")
             rec.close()            # finishes the file (-> _on_stream_finished) ...
             self._start_recording()  # ... and a fresh recording takes what comes next
+            self._resume_task = self._last_task_msg
 
     def _on_stream_finished(self, info: dict[str, Any]) -> None:
         self.counts["streams"] += 1
@@ -676,11 +689,17 @@ class LearnerNode(Node):
         if self.recording is not None and self.recording.current is not None:
             values["stream_task"] = self.recording.current.spec.describe()
             values["stream_transitions"] = self.recording.current.count
+        if self.recording is not None:
+            stats = self.recording.stats
+            values["stream_rejected"] = stats.rejected       # malformed or non-finite transitions
+            values["stream_dropped_no_task"] = stats.dropped_no_task
         values.update({f"refused_{k}": v for k, v in self.refused.items()})
         values["refused_total"] = sum(self.refused.values())
         values.update({k: self.counts[k] for k in ("learned", "duplicates", "failed", "cancelled", "bad_requests",
                                                     "streams")})
-        level = 2 if self.last_error else (1 if values["refused_total"] or self.counts["bad_requests"] else 0)
+        dropped = values.get("stream_rejected", 0) or values.get("stream_dropped_no_task", 0)
+        level = 2 if self.last_error else (1 if values["refused_total"] or self.counts["bad_requests"] or dropped
+                                           else 0)
         if self.job is not None:
             step = f" {prog.get('step')}/{prog.get('total')}" if prog.get("total") else ""
             message = f"learning task {self.job['position']}: {prog.get('phase', 'starting')}{step}"
