@@ -3,6 +3,16 @@
     python benchmarks/bench_training.py                       # cpu profile, 2 scripted HalfCheetah-Vel tasks
     python benchmarks/bench_training.py --datasets runs/bench/datasets --tasks 3
     python benchmarks/bench_training.py --config paper --transitions 20000
+    python benchmarks/bench_training.py --precision fp32,bf16 --sweep 256,1024,4096   # precision study
+
+With two precisions (the default `fp32,bf16`) the learner runs once per precision, every phase at
+that precision (config `precision.*`, core/precision.py), and the table puts each phase's fp32 and
+bf16 rates side by side with their ratio. The script also measures this machine's matmul peaks
+(fp32 and bf16, 4096x512 @ 512x512, one thread) and reports each rate as a fraction of the peak
+(model FLOPs: 6 x parameters of the dense layers per training sample, 2 x per generation network
+call), a samples/s sweep over batch sizes per model and precision (`--sweep`), and the behaviour
+model at the paper's widths (512, 256, 128) at batch 4096; the last line is
+`bf16/fp32 behavior samples/s at batch B: R` for that model.
 
 Runs `cugro` (Algorithm 1, the real learner code) on a short task sequence at the chosen profile's
 widths, batch sizes and sampler settings, with the gradient-step budgets cut to `--steps` per model
@@ -40,22 +50,25 @@ from cugro_ros.core.cugro.learner import PHASES  # noqa: E402
 from cugro_ros.core.cugro.loops import ProgressLog, peak_memory_mb  # noqa: E402
 from cugro_ros.core.cugro.rollouts import scripted_dataset  # noqa: E402
 from cugro_ros.core.cugro.trainer import ContinualTrainer  # noqa: E402
-from cugro_ros.core.diffusion.models import BehaviorModel, StateModel  # noqa: E402
+from cugro_ros.core.diffusion.models import BehaviorModel  # noqa: E402
+from cugro_ros.core.precision import compute_precision, native_bf16, resolve_precision  # noqa: E402
 from cugro_ros.core.tasks import reference_tasks  # noqa: E402
 
 
-def bare_train_rate(model, make_batch, batch_size: int, lr: float, steps: int) -> float:
+def bare_train_rate(model, make_batch, batch_size: int, lr: float, steps: int, precision: str = "fp32") -> float:
     """samples/s of a plain Adam loop on model.loss (the baseline)."""
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     batch = make_batch(batch_size)
     for _ in range(3):
-        loss = model.loss(*batch)
+        with compute_precision(precision, "cpu"):
+            loss = model.loss(*batch)
         opt.zero_grad()
         loss.backward()
         opt.step()
     t0 = time.perf_counter()
     for _ in range(steps):
-        loss = model.loss(*batch)
+        with compute_precision(precision, "cpu"):
+            loss = model.loss(*batch)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -73,6 +86,56 @@ def bare_generation_rate(state_model, behavior, n: int, steps: int, solver: str)
     return n / (time.perf_counter() - t0)
 
 
+def matmul_peak(dtype: torch.dtype, seconds: float = 1.0) -> float:
+    """GFLOP/s of a 4096x512 @ 512x512 product on one thread in `dtype`, through F.linear (the kernels
+    the networks' layers use: in bf16 a bare `a @ b` took a slower path here)."""
+    a, w = torch.randn(4096, 512, dtype=dtype), torch.randn(512, 512, dtype=dtype)
+    for _ in range(3):
+        torch.nn.functional.linear(a, w)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        torch.nn.functional.linear(a, w)
+        n += 1
+    return 2 * 4096 * 512 * 512 * n / (time.perf_counter() - t0) / 1e9
+
+
+def dense_params(model) -> int:
+    return sum(p.numel() for name, p in model.named_parameters() if p.ndim == 2)
+
+
+def behavior_model(s_dim: int, a_dim: int, net: dict):
+    torch.manual_seed(0)
+    return BehaviorModel(s_dim, a_dim, net)
+
+
+def behavior_batch(s_dim: int, a_dim: int):
+    return lambda n: (torch.rand(n, s_dim) * 2 - 1, torch.rand(n, a_dim) * 2 - 1)
+
+
+def run_learner(config, method: str, datasets):
+    with tempfile.TemporaryDirectory() as out:
+        trainer = ContinualTrainer(config, method, out, ProgressLog(enabled=False), final=True)
+        start = time.perf_counter()
+        paths = trainer.run(datasets)
+        total = time.perf_counter() - start
+        from cugro_ros.core.cugro.checkpoint import read_manifest
+
+        return read_manifest(paths[-1])["history"], total
+
+
+def phase_rates(history) -> dict[tuple[int, str], tuple[str, float | None, float | None, float]]:
+    """(position, phase) -> (model, samples/s of its fit, pseudo/s, seconds)."""
+    out = {}
+    for h in history:
+        for name in PHASES:
+            st = h["phases"][name]
+            fit_key = next((k for k in st if k.endswith("_fit") and st[k]["steps"]), None)
+            model = fit_key[:-4] if fit_key else ("(skipped)" if st.get("skipped") else "-")
+            out[(h["position"], name)] = (model, st[fit_key]["samples_per_s"] if fit_key else None,
+                                          st.get("pseudo_per_s"), st["seconds"])
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--config", default="cpu", help="learner profile or YAML (default: cpu)")
@@ -82,19 +145,29 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=300, help="gradient steps per diffusion model per task")
     p.add_argument("--critic-steps", type=int, default=1000, help="critic gradient steps per task")
     p.add_argument("--method", default="cugro")
+    p.add_argument("--precision", default="fp32,bf16", help="precisions to run the learner at, comma-separated")
+    p.add_argument("--sweep", default="256,1024,4096", help="batch sizes of the samples/s sweep ('' = none)")
+    p.add_argument("--paper-batch", type=int, default=4096, help="batch of the paper-width behaviour measurement")
     args = p.parse_args()
     torch.set_num_threads(1)
+    precisions = [x for x in args.precision.split(",") if x]
 
-    config = load_config(args.config, {"behavior.steps": args.steps, "behavior.epochs": None,
-                                       "state.steps": args.steps, "state.epochs": None,
-                                       "critic.steps": args.critic_steps, "critic.epochs": None,
-                                       "state.train_on_final_task": True, "torch_threads": 1})
+    peaks = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
+    print(f"CPU: {torch.backends.cpu.get_cpu_capability()}, bf16 matrix units (AMX / AVX512-BF16): "
+          f"{native_bf16('cpu')}; `precision: auto` resolves to {resolve_precision('auto', 'cpu')} here")
+    print(f"matmul peak (4096x512 @ 512x512, F.linear, 1 thread): fp32 {peaks['fp32']:,.1f} GFLOP/s, "
+          f"bf16 {peaks['bf16']:,.1f} GFLOP/s ({peaks['bf16'] / peaks['fp32']:.2f}x)")
+    base = load_config(args.config, {"behavior.steps": args.steps, "behavior.epochs": None,
+                                     "state.steps": args.steps, "state.epochs": None,
+                                     "critic.steps": args.critic_steps, "critic.epochs": None,
+                                     "state.train_on_final_task": True, "torch_threads": 1})
     t0 = time.perf_counter()
     if args.datasets:
         datasets = [d for _, d in find_task_datasets(args.datasets, "halfcheetah_vel", args.tasks)]
     else:
         datasets = [scripted_dataset(s, args.transitions, seed=i)
                     for i, s in enumerate(reference_tasks("halfcheetah_vel", args.tasks))]
+    config = base
     print(f"datasets: {len(datasets)} x {[len(d) for d in datasets]} transitions "
           f"({'collected' if args.datasets else 'scripted rollouts'}, {time.perf_counter() - t0:.1f} s); "
           f"profile {config.profile}: behavior/state widths {config.behavior.net.widths}/{config.state.net.widths}, "
@@ -102,51 +175,62 @@ def main() -> None:
           f"critic {config.critic.num_layers}x{config.critic.hidden_dim}, replay {config.replay.solver} x "
           f"{config.replay.steps} steps, pseudo_ratio {config.replay.pseudo_ratio}; torch 1 thread")
 
-    # Baselines: bare loops on fresh models of the same size.
     s_dim, a_dim = datasets[0].obs_dim, datasets[0].act_dim
-    torch.manual_seed(0)
-    behavior = BehaviorModel(s_dim, a_dim, config.behavior.net.to_net_config())
-    state = StateModel(s_dim, config.max_tasks, config.state.net.to_net_config())
-    base_b = bare_train_rate(behavior, lambda n: (torch.rand(n, s_dim) * 2 - 1, torch.rand(n, a_dim) * 2 - 1),
-                             config.behavior.batch_size, config.behavior.lr, 50)
-    base_s = bare_train_rate(state, lambda n: (torch.rand(n, s_dim) * 2 - 1, torch.zeros(n, dtype=torch.long)),
-                             config.state.batch_size, config.state.lr, 50)
-    base_g = bare_generation_rate(state, behavior, min(config.replay.batch_size, 4096), config.replay.steps,
-                                  config.replay.solver)
-    print(f"baseline (bare torch loop): behavior {base_b:,.0f} samples/s, state {base_s:,.0f} samples/s, "
-          f"generation {base_g:,.0f} pseudo pairs/s")
+    # Bare loops on fresh models of the profile's size, per precision, over batch sizes.
+    sweep = [int(b) for b in args.sweep.split(",") if b]
+    b_model = behavior_model(s_dim, a_dim, config.behavior.net.to_net_config())
+    flops_per_sample = 6 * dense_params(b_model)
+    if sweep:
+        print(f"behavior model at the profile's widths {config.behavior.net.widths}, bare Adam loop, samples/s:")
+        for batch in sweep:
+            rates = {pr: bare_train_rate(behavior_model(s_dim, a_dim, config.behavior.net.to_net_config()),
+                                         behavior_batch(s_dim, a_dim), batch, config.behavior.lr,
+                                         max(10, 20000 // batch), pr) for pr in ("fp32", "bf16")}
+            share = {pr: rates[pr] * flops_per_sample / 1e9 / peaks[pr] for pr in rates}
+            print(f"  batch {batch:>5}: fp32 {rates['fp32']:>9,.0f} ({share['fp32']:.0%} of peak)  "
+                  f"bf16 {rates['bf16']:>9,.0f} ({share['bf16']:.0%} of peak)  bf16/fp32 "
+                  f"{rates['bf16'] / rates['fp32']:.2f}")
 
-    with tempfile.TemporaryDirectory() as out:
-        trainer = ContinualTrainer(config, args.method, out, ProgressLog(enabled=False), final=True)
-        start = time.perf_counter()
-        paths = trainer.run(datasets)
-        total = time.perf_counter() - start
-        from cugro_ros.core.cugro.checkpoint import read_manifest
-
-        history = read_manifest(paths[-1])["history"]
-    head = (f"{'task':>4} {'phase':>9} {'seconds':>8} {'model':>9} {'steps':>6} {'samples/s':>10} {'vs bare':>8} "
-            f"{'pseudo/s':>9} {'peak MiB':>9}")
+    results = {}
+    for pr in precisions:
+        over = {f"precision.{k}": pr for k in ("state", "behavior", "critic", "generation", "relabel", "acting")}
+        cfg = load_config(args.config, {"behavior.steps": args.steps, "behavior.epochs": None,
+                                        "state.steps": args.steps, "state.epochs": None,
+                                        "critic.steps": args.critic_steps, "critic.epochs": None,
+                                        "state.train_on_final_task": True, "torch_threads": 1, **over})
+        history, total = run_learner(cfg, args.method, datasets)
+        results[pr] = (phase_rates(history), total)
+        print(f"learner at {pr}: {total:.1f} s")
+    head = f"{'task':>4} {'phase':>9} {'model':>9} " + " ".join(
+        f"{pr + ' s':>8} {pr + ' /s':>10}" for pr in precisions) + ("  ratio" if len(precisions) == 2 else "")
     print(head)
     print("-" * len(head))
-    baseline = {"behavior": base_b, "state": base_s}
-    for h in history:
-        for name in PHASES:
-            st = h["phases"][name]
-            fit_key = next((k for k in st if k.endswith("_fit")), None)
-            model, steps, rate, rel = "-", "-", "-", "-"
-            if fit_key and st[fit_key]["steps"]:
-                model = fit_key[:-4]
-                steps = st[fit_key]["steps"]
-                rate = f"{st[fit_key]['samples_per_s']:,.0f}"
-                if model in baseline:
-                    rel = f"{st[fit_key]['samples_per_s'] / baseline[model]:.2f}x"
-            pseudo = f"{st['pseudo_per_s']:,.0f}" if st.get("pseudo_per_s") else "-"
-            if st.get("skipped"):
-                model = "(skipped)"
-            print(f"{h['position']:>4} {name:>9} {st['seconds']:>8.2f} {model:>9} {steps!s:>6} {rate:>10} {rel:>8} "
-                  f"{pseudo:>9} {st['peak_rss_mb']:>9.0f}")
-    print(f"total {total:.1f} s; process peak RSS {peak_memory_mb(False):.0f} MiB. Pseudo/s in 'replay' is "
-          "p(s|k) + mu(a|s) pairs; in 'relabel' mu(a|s) only. 'vs bare': the learner's rate over the bare loop's.")
+    first = results[precisions[0]][0]
+    for key in first:
+        model = first[key][0]
+        cells, rates = [], []
+        for pr in precisions:
+            _, fit_rate, pseudo_rate, seconds = results[pr][0][key]
+            rate = fit_rate if fit_rate is not None else pseudo_rate
+            rates.append(rate)
+            cells.append(f"{seconds:>8.2f} {'-' if rate is None else f'{rate:,.0f}':>10}")
+        ratio = (f"  {rates[1] / rates[0]:.2f}x" if len(rates) == 2 and rates[0] and rates[1] else "")
+        print(f"{key[0]:>4} {key[1]:>9} {model:>9} " + " ".join(cells) + ratio)
+    if len(precisions) == 2:
+        a, b = (results[pr][1] for pr in precisions)
+        print(f"total learner time {precisions[0]} {a:.1f} s, {precisions[1]} {b:.1f} s: {a / b:.2f}x")
+    print(f"process peak RSS {peak_memory_mb(False):.0f} MiB. Rates: samples/s of the phase's model fit; "
+          "pseudo pairs/s in 'replay' (p(s|k) + mu(a|s)) and 'relabel' (mu(a|s)).")
+
+    # The paper's behaviour widths at a batch where the matrix units can work.
+    paper_net = {**config.behavior.net.to_net_config(), "widths": [512, 256, 128]}
+    rates = {pr: bare_train_rate(behavior_model(s_dim, a_dim, paper_net), behavior_batch(s_dim, a_dim),
+                                 args.paper_batch, 3e-4, 15, pr) for pr in ("fp32", "bf16")}
+    flops = 6 * dense_params(behavior_model(s_dim, a_dim, paper_net))
+    print(f"behavior model at the paper widths (512, 256, 128), batch {args.paper_batch}: fp32 {rates['fp32']:,.0f} "
+          f"samples/s ({rates['fp32'] * flops / 1e9 / peaks['fp32']:.0%} of peak), bf16 {rates['bf16']:,.0f} "
+          f"({rates['bf16'] * flops / 1e9 / peaks['bf16']:.0%} of peak)")
+    print(f"bf16/fp32 behavior samples/s at batch {args.paper_batch}: {rates['bf16'] / rates['fp32']:.2f}")
 
 
 if __name__ == "__main__":

@@ -49,6 +49,13 @@ acting:
   num_candidates: 32
   alpha: 100.0
   num_selected: 4
+precision:                    # fp32: measured on this project's AVX2-only CPU host, bf16 ran 46x slower (no
+  state: fp32                 # bf16 matrix units; benchmarks/bench_training.py). `auto` picks bf16 where the
+  behavior: fp32              # CPU has AMX / AVX512-BF16 or the GPU supports it.
+  critic: fp32
+  generation: fp32
+  relabel: fp32
+  acting: fp32
 normalization:
   policy_frame: global
 evaluation:

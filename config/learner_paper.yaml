@@ -40,6 +40,13 @@ acting:
   num_candidates: 32
   alpha: 100.0
   num_selected: 4
+precision:                    # ours (the paper trains in fp32): bf16 on a GPU with bf16 support, else fp32
+  state: auto
+  behavior: auto
+  critic: auto
+  generation: auto
+  relabel: auto
+  acting: fp32                # one decision is a few small matmuls: autocast's casts cost more than they save
 normalization:
   policy_frame: global
 evaluation:

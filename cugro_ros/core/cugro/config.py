@@ -112,6 +112,20 @@ class ActingConfig:
 
 
 @dataclass
+class PrecisionConfig:
+    """Compute precision per phase (core/precision.py): fp32, bf16 (autocast with fp32 master weights,
+    fp32 losses and fp32 ODE state), or auto (bf16 where the device has bf16 matrix units, else fp32).
+    Ours: the paper trains in fp32 (docs/learner.md "Precision")."""
+
+    state: str = "fp32"          # state-model training
+    behavior: str = "fp32"       # behaviour-model training
+    critic: str = "fp32"         # critic training (and its planned targets' state values)
+    generation: str = "fp32"     # pseudo-sample generation: p(s | k), then mu(a | s)
+    relabel: str = "fp32"        # pseudo actions and Q labels of old heads before the critic phase
+    acting: str = "fp32"         # SfBC decisions (policy node, evaluation)
+
+
+@dataclass
 class NormalizationConfig:
     # "global": the behavior model and critic see states/actions min-max normalised with the union
     # of all seen tasks' bounds (grows as tasks arrive); "task": with the task's own normaliser
@@ -156,6 +170,7 @@ class CuGROConfig:
     critic: CriticConfig = field(default_factory=CriticConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     acting: ActingConfig = field(default_factory=ActingConfig)
+    precision: PrecisionConfig = field(default_factory=PrecisionConfig)
     normalization: NormalizationConfig = field(default_factory=NormalizationConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
     distributed: DistributedConfig = field(default_factory=DistributedConfig)
@@ -315,6 +330,11 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
     _check(a.alpha >= 0, source, "acting.alpha", "must be >= 0")
     _check(1 <= a.num_selected <= a.num_candidates, source, "acting.num_selected",
            f"must be in [1, acting.num_candidates={a.num_candidates}]")
+    from cugro_ros.core.precision import PRECISIONS
+
+    for name in ("state", "behavior", "critic", "generation", "relabel", "acting"):
+        value = getattr(c.precision, name)
+        _check(value in PRECISIONS, source, f"precision.{name}", f"must be one of {list(PRECISIONS)}, got {value!r}")
     _check(c.normalization.policy_frame in POLICY_FRAMES, source, "normalization.policy_frame",
            f"must be one of {list(POLICY_FRAMES)}, got {c.normalization.policy_frame!r}")
     e = c.evaluation

@@ -32,6 +32,7 @@ resumed at a phase boundary gives the same weights as an uninterrupted one.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import time
 from collections.abc import Callable, Sequence
@@ -62,6 +63,7 @@ from cugro_ros.core.diffusion.models import BehaviorModel, StateModel
 from cugro_ros.core.diffusion.schedule import VPSchedule
 from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.normalize import MinMaxNormalizer
+from cugro_ros.core.precision import PrecisionError, check_precision, compute_precision, resolve_precision
 from cugro_ros.core.tasks import TaskSpec, make_env
 
 PHASES = ("replay", "state", "behavior", "relabel", "critic")
@@ -196,7 +198,7 @@ def _action_bounds(spec: TaskSpec) -> tuple[list[float], list[float]]:
 
 
 def _numpy(x: torch.Tensor) -> np.ndarray:
-    return x.detach().double().cpu().numpy()
+    return x.detach().double().cpu().numpy()   # also from a bf16 tensor (numpy has no bf16)
 
 
 # --------------------------------------------------------------------------------------------
@@ -224,8 +226,17 @@ class CuGROLearner:
             raise LearnerError(f"config device '{config.device}' but CUDA is not available here")
         if config.torch_threads > 0:
             torch.set_num_threads(config.torch_threads)
+        for name, value in dataclasses.asdict(config.precision).items():
+            try:
+                check_precision(value, self.device, f"precision.{name}")
+            except PrecisionError as exc:
+                raise LearnerError(str(exc)) from None
         self.dist = DistContext.current()    # this rank under torchrun; world size 1 otherwise
         check_batches(config, self.dist.world_size)
+
+    def _precision(self, phase: str):
+        """The compute-precision context of `phase` (a field of config.precision)."""
+        return compute_precision(getattr(self.config.precision, phase), self.device)
 
     @property
     def num_tasks(self) -> int:
@@ -433,7 +444,7 @@ class CuGROLearner:
         states, actions, heads = [], [], []
         start = time.perf_counter()
         bar = self.log.bar(n * position, f"[{m.name} task {position}] pseudo samples")
-        with bar:
+        with bar, self._precision("generation"):
             for k in range(position):
                 s_raw = self._pseudo_states(k, n, gen, bar)
                 a_raw = self._pseudo_actions(s_raw, k, self.frame, gen)
@@ -445,7 +456,8 @@ class CuGROLearner:
         stats.update(pseudo_samples=int(n * position), pseudo_per_task=int(n),
                      pseudo_per_s=round(n * position / seconds, 1) if seconds > 0 else None)
         if m.labels_from_old_critic:
-            replay["labels"] = self._q_labels(replay, self.critic, self.frame)
+            with self._precision("relabel"):
+                replay["labels"] = self._q_labels(replay, self.critic, self.frame)
         return replay
 
     def _real_replay(self, datasets: list[Dataset], tasks) -> dict[str, np.ndarray]:
@@ -504,16 +516,18 @@ class CuGROLearner:
         gen = self._generator(progress.position, "relabel")
         start = time.perf_counter()
         actions = np.empty_like(replay["actions"])
-        for k in np.unique(replay["heads"]):
-            rows = replay["heads"] == k
-            actions[rows] = self._pseudo_actions(replay["states"][rows], int(k), self.frame, gen)
+        with self._precision("relabel"):
+            for k in np.unique(replay["heads"]):
+                rows = replay["heads"] == k
+                actions[rows] = self._pseudo_actions(replay["states"][rows], int(k), self.frame, gen)
         replay["actions"] = actions
         seconds = time.perf_counter() - start
         stats.update(pseudo_samples=int(len(actions)),
                      pseudo_per_s=round(len(actions) / seconds, 1) if seconds > 0 else None)
         # The critic has not been trained on task K yet: it is still the frozen old critic, in the old frame.
         old_frame = PolicyFrame.from_dict(progress.old_frame, self.records)
-        replay["labels"] = self._q_labels(replay, self.critic, old_frame)
+        with self._precision("relabel"):
+            replay["labels"] = self._q_labels(replay, self.critic, old_frame)
 
     # -- training phases --------------------------------------------------------------------------
     def _behavior_task(self, task: int) -> int | None:
@@ -533,7 +547,9 @@ class CuGROLearner:
 
         def step():
             idx = sampler.next().to(self.device)
-            return run(lambda m: m.loss(*(x[idx] for x in data), generator=gen, shard=d.shard)), len(idx)
+            with self._precision(phase):   # the backward pass runs outside: fp32 master weights and Adam
+                loss = run(lambda m: m.loss(*(x[idx] for x in data), generator=gen, shard=d.shard))
+            return loss, len(idx)
 
         model.train()
         fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(first), plan.global_batch), plan.lr,
@@ -649,7 +665,9 @@ class CuGROLearner:
         def step() -> tuple[torch.Tensor, int]:
             idx = real_sampler.next().to(real_s.device)
             picks = [sampler.next().to(real_s.device) for sampler in pseudo_samplers]
-            return run(loss_of, idx, picks), len(idx) + sum(len(i) for i in picks)
+            with self._precision("critic"):
+                loss = run(loss_of, idx, picks)
+            return loss, len(idx) + sum(len(i) for i in picks)
 
         return step
 
@@ -667,7 +685,7 @@ class CuGROLearner:
         a_cfg = self.config.acting
         s_norm = self.frame.state_norm(task).normalize(states_raw)
         out = []
-        with torch.no_grad():
+        with torch.no_grad(), self._precision("critic"):    # the critic phase's planned targets
             for start in range(0, len(s_norm), 1024):
                 s = self._tensor(s_norm[start:start + 1024])
                 cand = self.behavior.sample(s, steps=a_cfg.steps, solver=a_cfg.solver, generator=gen,
@@ -691,8 +709,9 @@ class CuGROLearner:
         def q_fn(states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
             return self.critic(states, actions, task)
 
-        a = select_actions(self.behavior, q_fn, s, a_cfg.num_candidates, a_cfg.alpha, a_cfg.num_selected,
-                           deterministic, a_cfg.steps, a_cfg.solver, generator, self._behavior_task(task))
+        with self._precision("acting"):
+            a = select_actions(self.behavior, q_fn, s, a_cfg.num_candidates, a_cfg.alpha, a_cfg.num_selected,
+                               deterministic, a_cfg.steps, a_cfg.solver, generator, self._behavior_task(task))
         raw = self.frame.action_norm(task).denormalize(_numpy(a))
         rec = self.records[task]
         return np.clip(raw, rec.action_low, rec.action_high)
@@ -704,6 +723,10 @@ class CuGROLearner:
             "kind": "complete" if complete else "partial",
             "method": self.method.name,
             "config": self.config.to_dict(),
+            # What each phase computed in (`auto` resolved on this device); the weights are fp32 whatever
+            # it says, so the checkpoint loads and acts at any precision.
+            "precision": {name: resolve_precision(value, self.device)
+                          for name, value in dataclasses.asdict(self.config.precision).items()},
             "dims": {"state_dim": self.state_dim, "action_dim": self.action_dim},
             "tasks": [r.to_dict() for r in self.records],
             "frame": self.frame.to_dict(),

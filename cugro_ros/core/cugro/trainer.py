@@ -32,7 +32,7 @@ from cugro_ros.core.data import Dataset
 _COMPLETE = re.compile(r"^task_(\d+)$")
 # Settings that do not change what is learned; a resumed run may change them.
 _RESUME_FREE = {"profile", "log_every", "torch_threads", "device", "evaluation", "acting",
-                "distributed.backend", "distributed.timeout_s"}
+                "distributed.backend", "distributed.timeout_s", "precision.acting"}
 
 PhaseHook = Callable[[CuGROLearner, TaskProgress, Path], None]
 TaskHook = Callable[[int, Path, CuGROLearner], None]
