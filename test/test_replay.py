@@ -40,13 +40,13 @@ def rollout_dataset(spec, n: int, seed: int) -> Dataset:
 
 
 class Sink(Node):
-    def __init__(self, context):
+    def __init__(self, context, prefix: str = ""):
         super().__init__("sink", context=context)
         self.transitions: list[tuple[float, bytes]] = []
         self.tasks: list[bytes] = []
-        self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC,
+        self.create_subscription(Float64MultiArray, prefix + common.TRANSITION_TOPIC,
                                  lambda b: self.transitions.append((time.monotonic(), b)), common.STREAM_QOS, raw=True)
-        self.create_subscription(String, common.TASK_TOPIC, self.tasks.append, common.LATCHED_QOS, raw=True)
+        self.create_subscription(String, prefix + common.TASK_TOPIC, self.tasks.append, common.LATCHED_QOS, raw=True)
 
 
 def recorded_payloads(path: Path) -> tuple[list[bytes], list[bytes]]:
@@ -68,7 +68,9 @@ def spin_while_running(executor, proc: subprocess.Popen, condition, timeout: flo
     while not condition() or proc.poll() is None:
         if time.monotonic() > deadline:
             proc.kill()
-            raise AssertionError(f"replay did not finish in time (condition {condition()}):\n{proc.stdout.read()}")
+            seen = len(getattr(executor.get_nodes()[0], "transitions", [])) if executor.get_nodes() else "?"
+            raise AssertionError(f"replay did not finish in time (condition {condition()}, {seen} transitions "
+                                 f"received):\n{proc.stdout.read()}")
         executor.spin_once(timeout_sec=0.01)
     out = proc.stdout.read()
     assert proc.returncode == 0, out
@@ -120,12 +122,15 @@ def test_replay_publishes_the_recorded_bytes_and_rerecords_equal(rclpy_context, 
 def test_replay_keeps_the_recorded_rate(rclpy_context, tmp_path: Path):
     ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=40)[0], 40, seed=3)
     path = write_dataset(tmp_path / "slow.mcap", ds, period_ns=25_000_000)  # 40 transitions over 1 s
-    sink = Sink(rclpy_context)
+    # Topics of its own: a subscriber left on /transition by an earlier test's killed process (its DDS
+    # endpoint lingers until its lease expires) satisfied --wait-subscribers, and the replay started
+    # before this sink had matched (0 received, in full runs only).
+    sink = Sink(rclpy_context, prefix="/rate_test/")
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(sink)
     try:
-        # Acks waited for as long as a loaded machine needs (at 0.2 s the last messages were lost under load).
-        proc = replay(str(path), "--rate", "2", "--linger", "0", "--ack-timeout", "10")
+        proc = replay(str(path), "--rate", "2", "--linger", "0", "--ack-timeout", "10",
+                      "--remap", "/transition:=/rate_test/transition", "--remap", "/task:=/rate_test/task")
         spin_while_running(executor, proc, lambda: len(sink.transitions) == 40)
     finally:
         sink.destroy_node()
@@ -150,11 +155,12 @@ def test_rows_with_values_no_reader_may_take_are_not_published_and_are_counted(r
     ds.rewards[5] = np.nan
     ds.obs[9, 0] = 3.5e38
     path = write_dataset(tmp_path / "hostile.mcap", ds)
-    sink = Sink(rclpy_context)
+    sink = Sink(rclpy_context, prefix="/hostile_test/")      # topics of its own, as the rate test
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(sink)
     try:
-        proc = replay(str(path), "--fast", "--linger", "0.5")
+        proc = replay(str(path), "--fast", "--linger", "0.5", "--remap", "/transition:=/hostile_test/transition",
+                      "--remap", "/task:=/hostile_test/task")
         out = spin_while_running(executor, proc, lambda: len(sink.transitions) == 38)
     finally:
         sink.destroy_node()
