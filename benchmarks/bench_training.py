@@ -148,19 +148,20 @@ def main() -> None:
     p.add_argument("--precision", default="fp32,bf16", help="precisions to run the learner at, comma-separated")
     p.add_argument("--sweep", default="256,1024,4096", help="batch sizes of the samples/s sweep ('' = none)")
     p.add_argument("--paper-batch", type=int, default=4096, help="batch of the paper-width behaviour measurement")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (config torch_threads)")
     args = p.parse_args()
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     precisions = [x for x in args.precision.split(",") if x]
 
     peaks = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
     print(f"CPU: {torch.backends.cpu.get_cpu_capability()}, bf16 matrix units (AMX / AVX512-BF16): "
           f"{native_bf16('cpu')}; `precision: auto` resolves to {resolve_precision('auto', 'cpu')} here")
-    print(f"matmul peak (4096x512 @ 512x512, F.linear, 1 thread): fp32 {peaks['fp32']:,.1f} GFLOP/s, "
+    print(f"matmul peak (4096x512 @ 512x512, F.linear, {args.threads} thread(s)): fp32 {peaks['fp32']:,.1f} GFLOP/s, "
           f"bf16 {peaks['bf16']:,.1f} GFLOP/s ({peaks['bf16'] / peaks['fp32']:.2f}x)")
     base = load_config(args.config, {"behavior.steps": args.steps, "behavior.epochs": None,
                                      "state.steps": args.steps, "state.epochs": None,
                                      "critic.steps": args.critic_steps, "critic.epochs": None,
-                                     "state.train_on_final_task": True, "torch_threads": 1})
+                                     "state.train_on_final_task": True, "torch_threads": args.threads})
     t0 = time.perf_counter()
     if args.datasets:
         datasets = [d for _, d in find_task_datasets(args.datasets, "halfcheetah_vel", args.tasks)]
@@ -173,7 +174,7 @@ def main() -> None:
           f"profile {config.profile}: behavior/state widths {config.behavior.net.widths}/{config.state.net.widths}, "
           f"batch {config.behavior.batch_size}/{config.state.batch_size}/{config.critic.batch_size}, "
           f"critic {config.critic.num_layers}x{config.critic.hidden_dim}, replay {config.replay.solver} x "
-          f"{config.replay.steps} steps, pseudo_ratio {config.replay.pseudo_ratio}; torch 1 thread")
+          f"{config.replay.steps} steps, pseudo_ratio {config.replay.pseudo_ratio}; torch {args.threads} thread(s)")
 
     s_dim, a_dim = datasets[0].obs_dim, datasets[0].act_dim
     # Bare loops on fresh models of the profile's size, per precision, over batch sizes.
@@ -185,11 +186,11 @@ def main() -> None:
         for batch in sweep:
             rates = {pr: bare_train_rate(behavior_model(s_dim, a_dim, config.behavior.net.to_net_config()),
                                          behavior_batch(s_dim, a_dim), batch, config.behavior.lr,
-                                         max(10, 20000 // batch), pr) for pr in ("fp32", "bf16")}
+                                         max(10, 20000 // batch), pr) for pr in precisions}
             share = {pr: rates[pr] * flops_per_sample / 1e9 / peaks[pr] for pr in rates}
-            print(f"  batch {batch:>5}: fp32 {rates['fp32']:>9,.0f} ({share['fp32']:.0%} of peak)  "
-                  f"bf16 {rates['bf16']:>9,.0f} ({share['bf16']:.0%} of peak)  bf16/fp32 "
-                  f"{rates['bf16'] / rates['fp32']:.2f}")
+            print(f"  batch {batch:>5}: " + "  ".join(f"{pr} {rates[pr]:>9,.0f} ({share[pr]:.0%} of peak)"
+                                                     for pr in precisions)
+                  + (f"  bf16/fp32 {rates['bf16'] / rates['fp32']:.2f}" if set(rates) == {"fp32", "bf16"} else ""))
 
     results = {}
     for pr in precisions:
@@ -197,7 +198,7 @@ def main() -> None:
         cfg = load_config(args.config, {"behavior.steps": args.steps, "behavior.epochs": None,
                                         "state.steps": args.steps, "state.epochs": None,
                                         "critic.steps": args.critic_steps, "critic.epochs": None,
-                                        "state.train_on_final_task": True, "torch_threads": 1, **over})
+                                        "state.train_on_final_task": True, "torch_threads": args.threads, **over})
         history, total = run_learner(cfg, args.method, datasets)
         results[pr] = (phase_rates(history), total)
         print(f"learner at {pr}: {total:.1f} s")
@@ -224,6 +225,8 @@ def main() -> None:
 
     # The paper's behaviour widths at a batch where the matrix units can work.
     paper_net = {**config.behavior.net.to_net_config(), "widths": [512, 256, 128]}
+    if set(precisions) != {"fp32", "bf16"}:
+        return
     rates = {pr: bare_train_rate(behavior_model(s_dim, a_dim, paper_net), behavior_batch(s_dim, a_dim),
                                  args.paper_batch, 3e-4, 15, pr) for pr in ("fp32", "bf16")}
     flops = 6 * dense_params(behavior_model(s_dim, a_dim, paper_net))
