@@ -138,53 +138,54 @@ class FakeSimulator(Node):
                                  lambda m: self.actions.append(np.array(m.data)), common.CONTROL_QOS)
 
 
-def test_bad_input_is_counted_and_the_node_keeps_acting(rclpy_context):
+@pytest.fixture
+def against_fake(rclpy_context):
+    """A collector (test profile) beside a fake simulator, on one executor; destroyed afterwards."""
     collector = _collector(rclpy_context)
     fake = FakeSimulator(rclpy_context)
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(collector)
     executor.add_node(fake)
+    yield collector, fake, executor
+    executor.shutdown()
+    collector.destroy_node()
+    fake.destroy_node()
+
+
+def test_bad_input_is_counted_and_the_node_keeps_acting(against_fake):
+    collector, fake, executor = against_fake
     spec = reference_tasks("halfcheetah_vel", 1, horizon=HORIZON)[0]
-    try:
-        fake.task_pub.publish(String(data='{"family": "nope", "index": 0}'))
-        _spin_until(executor, lambda: collector._counts["bad_tasks"] == 1, 5.0, "the bad task to be counted")
-        fake.task_pub.publish(common.task_msg(spec))
-        _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
-        _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
-                    and fake.tr_pub.get_subscription_count() > 0, 5.0, "subscriptions")
-        fake.obs_pub.publish(common.array_msg(np.zeros(3)))  # HalfCheetah observations have 17 values
-        _spin_until(executor, lambda: collector._counts["bad_observations"] == 1, 5.0, "the bad observation")
-        fake.tr_pub.publish(common.array_msg(np.zeros(40), [("seq", 1, 0)]))  # wrong layout labels
-        _spin_until(executor, lambda: collector._counts["bad_transitions"] == 1, 5.0, "the bad transition")
-        assert fake.actions == []
-        fake.obs_pub.publish(common.array_msg(np.zeros(17)))
-        _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "an action")
-        assert fake.actions[0].shape == (6,) and np.all(np.abs(fake.actions[0]) <= 1.0)
-        # A second observation before the transition of the first action is held, not answered.
-        fake.obs_pub.publish(common.array_msg(np.ones(17)))
-        executor.spin_once(timeout_sec=0.2)
-        assert len(fake.actions) == 1
-        layout = TransitionLayout(17, 6)
-        vector = layout.pack(seq=0, episode=0, step=0, obs=np.zeros(17), action=fake.actions[0], reward=1.0,
-                             next_obs=np.ones(17), terminated=False, truncated=False)
-        fake.tr_pub.publish(common.transition_msg(layout, vector))
-        _spin_until(executor, lambda: len(fake.actions) == 2, 5.0, "the held observation to be answered")
-        assert collector.task_run.loop.steps == 1 and collector.task_run.foreign == 0
-    finally:
-        executor.shutdown()
-        collector.destroy_node()
-        fake.destroy_node()
+    fake.task_pub.publish(String(data='{"family": "nope", "index": 0}'))
+    _spin_until(executor, lambda: collector._counts["bad_tasks"] == 1, 5.0, "the bad task to be counted")
+    fake.task_pub.publish(common.task_msg(spec))
+    _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
+    _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
+                and fake.tr_pub.get_subscription_count() > 0, 5.0, "subscriptions")
+    fake.obs_pub.publish(common.array_msg(np.zeros(3)))  # HalfCheetah observations have 17 values
+    _spin_until(executor, lambda: collector._counts["bad_observations"] == 1, 5.0, "the bad observation")
+    fake.tr_pub.publish(common.array_msg(np.zeros(40), [("seq", 1, 0)]))  # wrong layout labels
+    _spin_until(executor, lambda: collector._counts["bad_transitions"] == 1, 5.0, "the bad transition")
+    assert fake.actions == []
+    fake.obs_pub.publish(common.array_msg(np.zeros(17)))
+    _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "an action")
+    assert fake.actions[0].shape == (6,) and np.all(np.abs(fake.actions[0]) <= 1.0)
+    # A second observation before the transition of the first action is held, not answered.
+    fake.obs_pub.publish(common.array_msg(np.ones(17)))
+    executor.spin_once(timeout_sec=0.2)
+    assert len(fake.actions) == 1
+    layout = TransitionLayout(17, 6)
+    vector = layout.pack(seq=0, episode=0, step=0, obs=np.zeros(17), action=fake.actions[0], reward=1.0,
+                         next_obs=np.ones(17), terminated=False, truncated=False)
+    fake.tr_pub.publish(common.transition_msg(layout, vector))
+    _spin_until(executor, lambda: len(fake.actions) == 2, 5.0, "the held observation to be answered")
+    assert collector.task_run.loop.steps == 1 and collector.task_run.foreign == 0
 
 
-def test_hostile_numbers_are_refused_and_a_restarted_task_does_not_stall(rclpy_context):
+def test_hostile_numbers_are_refused_and_a_restarted_task_does_not_stall(against_fake):
     """Values a default-QoS client could send on `observation` / `transition` (NaN, float32 overflow, a
     NaN counter) are counted and never crash or stall the node; a bad answer to its action, or the
     simulator restarting the task (the same spec again), frees the loop for the next observation."""
-    collector = _collector(rclpy_context)
-    fake = FakeSimulator(rclpy_context)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(collector)
-    executor.add_node(fake)
+    collector, fake, executor = against_fake
     spec = reference_tasks("halfcheetah_vel", 1, horizon=HORIZON)[0]
     layout = TransitionLayout(17, 6)
 
@@ -193,36 +194,31 @@ def test_hostile_numbers_are_refused_and_a_restarted_task_does_not_stall(rclpy_c
                       terminated=False, truncated=False) | changes
         return common.transition_msg(layout, layout.pack(**fields))
 
-    try:
-        fake.task_pub.publish(common.task_msg(spec))
-        _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
-        _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
-                    and fake.tr_pub.get_subscription_count() > 0 and fake.count_subscribers("action") > 0,
-                    5.0, "subscriptions")
-        for hostile in (np.full(17, 3.5e38), np.full(17, -1e300), np.full(17, np.nan)):
-            fake.obs_pub.publish(common.array_msg(hostile))
-        _spin_until(executor, lambda: collector._counts["bad_observations"] == 3, 5.0, "the hostile observations")
-        assert fake.actions == []
-        fake.obs_pub.publish(common.array_msg(np.zeros(17)))
-        _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "an action")
-        fake.obs_pub.publish(common.array_msg(np.ones(17)))         # the next observation, held until the transition
-        for bad in ({"seq": float("nan")}, {"reward": float("nan")}, {"obs": np.full(17, 3.5e38)},
-                    {"terminated": 0.5}):
-            fake.tr_pub.publish(transition(fake.actions[0], **bad))
-        _spin_until(executor, lambda: collector._counts["bad_transitions"] == 4, 5.0, "the hostile transitions")
-        # The first bad answer freed the loop: the held observation was answered, nothing was learned.
-        _spin_until(executor, lambda: len(fake.actions) == 2, 5.0, "the held observation answered")
-        assert collector.task_run.loop.steps == 0 and all(np.all(np.isfinite(a)) for a in fake.actions)
-        # The simulator restarts the task (same spec again) before answering: its in-flight action was
-        # dropped, so the restart's first observation must be answered, not held.
-        fake.task_pub.publish(common.task_msg(spec))
-        _spin_until(executor, lambda: collector._counts["task_restarts"] == 1, 5.0, "the restart")
-        fake.obs_pub.publish(common.array_msg(np.zeros(17)))
-        _spin_until(executor, lambda: len(fake.actions) == 3, 5.0, "the restart's first observation answered")
-    finally:
-        executor.shutdown()
-        collector.destroy_node()
-        fake.destroy_node()
+    fake.task_pub.publish(common.task_msg(spec))
+    _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
+    _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
+                and fake.tr_pub.get_subscription_count() > 0 and fake.count_subscribers("action") > 0,
+                5.0, "subscriptions")
+    for hostile in (np.full(17, 3.5e38), np.full(17, -1e300), np.full(17, np.nan)):
+        fake.obs_pub.publish(common.array_msg(hostile))
+    _spin_until(executor, lambda: collector._counts["bad_observations"] == 3, 5.0, "the hostile observations")
+    assert fake.actions == []
+    fake.obs_pub.publish(common.array_msg(np.zeros(17)))
+    _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "an action")
+    fake.obs_pub.publish(common.array_msg(np.ones(17)))         # the next observation, held until the transition
+    for bad in ({"seq": float("nan")}, {"reward": float("nan")}, {"obs": np.full(17, 3.5e38)},
+                {"terminated": 0.5}):
+        fake.tr_pub.publish(transition(fake.actions[0], **bad))
+    _spin_until(executor, lambda: collector._counts["bad_transitions"] == 4, 5.0, "the hostile transitions")
+    # The first bad answer freed the loop: the held observation was answered, nothing was learned.
+    _spin_until(executor, lambda: len(fake.actions) == 2, 5.0, "the held observation answered")
+    assert collector.task_run.loop.steps == 0 and all(np.all(np.isfinite(a)) for a in fake.actions)
+    # The simulator restarts the task (same spec again) before answering: its in-flight action was
+    # dropped, so the restart's first observation must be answered, not held.
+    fake.task_pub.publish(common.task_msg(spec))
+    _spin_until(executor, lambda: collector._counts["task_restarts"] == 1, 5.0, "the restart")
+    fake.obs_pub.publish(common.array_msg(np.zeros(17)))
+    _spin_until(executor, lambda: len(fake.actions) == 3, 5.0, "the restart's first observation answered")
 
 
 def test_an_action_waits_until_the_action_topic_is_matched(rclpy_context):
