@@ -33,6 +33,7 @@ transitions of the real envs, no agent training needed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import pathlib
 import sys
@@ -44,7 +45,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
 
-from cugro_ros.core.cugro.config import load_config  # noqa: E402
+from cugro_ros.core.cugro.config import PrecisionConfig, load_config  # noqa: E402
 from cugro_ros.core.cugro.datasets import find_task_datasets  # noqa: E402
 from cugro_ros.core.cugro.learner import PHASES  # noqa: E402
 from cugro_ros.core.cugro.loops import ProgressLog, peak_memory_mb  # noqa: E402
@@ -194,7 +195,7 @@ def main() -> None:
 
     results = {}
     for pr in precisions:
-        over = {f"precision.{k}": pr for k in ("state", "behavior", "critic", "generation", "relabel", "acting")}
+        over = {f"precision.{f.name}": pr for f in dataclasses.fields(PrecisionConfig)}
         cfg = load_config(args.config, {"behavior.steps": args.steps, "behavior.epochs": None,
                                         "state.steps": args.steps, "state.epochs": None,
                                         "critic.steps": args.critic_steps, "critic.epochs": None,

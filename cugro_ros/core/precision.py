@@ -14,6 +14,7 @@ records which), and loads for acting in either.
 from __future__ import annotations
 
 import contextlib
+import functools
 
 import torch
 
@@ -28,7 +29,12 @@ def native_bf16(device: torch.device | str) -> bool:
     """Whether `device` has bf16 matrix units: a CUDA GPU with bf16 support, or a CPU with AMX tiles or
     AVX512-BF16 (oneDNN's bf16 kernels). Without them bf16 is emulated: on an AVX2-only CPU a bf16
     matmul ran at 1.2 GFLOP/s against 54 in fp32 (benchmarks/bench_training.py)."""
-    device = torch.device(device)
+    return _native_bf16(torch.device(device))
+
+
+@functools.cache
+def _native_bf16(device: torch.device) -> bool:
+    # Cached: `compute_precision` resolves `auto` at every training step, the hardware does not change.
     if device.type == "cuda":
         return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
     cpu = torch.cpu

@@ -321,9 +321,7 @@ class CollectorNode(Node):
             # If it stood for the answer to our action, the simulator has stepped: waiting for another
             # transition would stall lockstep. The next observation (maybe already here) is answered.
             run.awaiting = None
-            if run.pending_obs is not None:
-                obs, run.pending_obs = run.pending_obs, None
-                self._act(obs)
+            self._answer_held(run)
             return
         f = layout.unpack(vector)
         seq = int(f["seq"])
@@ -341,7 +339,12 @@ class CollectorNode(Node):
         run.progress.update(run.loop)
         if run.loop.steps >= run.config.steps:
             self._finish(run)
-        elif run.pending_obs is not None:
+        else:
+            self._answer_held(run)
+
+    def _answer_held(self, run: TaskRun) -> None:
+        """Act on the observation that arrived while the previous action's transition was awaited."""
+        if run.pending_obs is not None:
             obs, run.pending_obs = run.pending_obs, None
             self._act(obs)
 

@@ -250,7 +250,8 @@ class PolicyNode(Node):
             served = None
             if "checkpoint" in changes and new.checkpoint:
                 served = self._load_checked(new.checkpoint, "parameter", new)
-            tasks = (served or self.served).tasks if (served or self.served) else None
+            current = served or self.served
+            tasks = current.tasks if current is not None else None
             if "task_index" in changes and tasks is not None and new.task_index >= len(tasks):
                 raise ConfigError(f"task_index {new.task_index} is not learned by the checkpoint in service "
                                   f"(it knows tasks 0..{len(tasks) - 1})")
@@ -289,8 +290,8 @@ class PolicyNode(Node):
     # ---------------------------------------------------------------------------------------
     # Loading and switching
 
-    def _acting_overrides(self) -> dict[str, Any]:
-        p = self._params
+    def _acting_overrides(self, params: PolicyParams | None = None) -> dict[str, Any]:
+        p = params or self._params
         return {"steps": p.acting_steps or None, "num_candidates": p.num_candidates or None}
 
     def _load(self, path: Path, source: str, params: PolicyParams | None = None) -> Served:
@@ -298,8 +299,7 @@ class PolicyNode(Node):
 
         params = params or self._params
         start = time.perf_counter()
-        acting = {"steps": params.acting_steps or None, "num_candidates": params.num_candidates or None}
-        policy = CuGROPolicy.from_checkpoint(path, seed=params.seed, **acting)
+        policy = CuGROPolicy.from_checkpoint(path, seed=params.seed, **self._acting_overrides(params))
         return Served(policy, path, _manifest_mtime(path), source, time.perf_counter() - start)
 
     def _load_checked(self, checkpoint: str, source: str, params: PolicyParams | None = None) -> Served:

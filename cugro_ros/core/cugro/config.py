@@ -332,8 +332,7 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
            f"must be in [1, acting.num_candidates={a.num_candidates}]")
     from cugro_ros.core.precision import PRECISIONS
 
-    for name in ("state", "behavior", "critic", "generation", "relabel", "acting"):
-        value = getattr(c.precision, name)
+    for name, value in dataclasses.asdict(c.precision).items():
         _check(value in PRECISIONS, source, f"precision.{name}", f"must be one of {list(PRECISIONS)}, got {value!r}")
     _check(c.normalization.policy_frame in POLICY_FRAMES, source, "normalization.policy_frame",
            f"must be one of {list(POLICY_FRAMES)}, got {c.normalization.policy_frame!r}")

@@ -129,8 +129,7 @@ class Recording:
             if k:
                 self._write(self.draining, payloads[:k], log_times[:k])
                 payloads, log_times = payloads[k:], log_times[k:]
-            if payloads or (self.draining is not None and self._drain_expect is not None
-                            and self.draining.count >= self._drain_expect):
+            if payloads or self._drain_complete():
                 # The new task's stream has begun, or the file holds what its report counts: nothing
                 # of it can follow.
                 self._finish_draining()
@@ -154,8 +153,7 @@ class Recording:
                 writer.set_returns(behavior_return, random_return)
                 if finish and writer is self.current:
                     self._start_drain(expect=transitions)
-                    if self.draining is not None and transitions is not None \
-                            and self.draining.count >= transitions:
+                    if self._drain_complete():
                         self._finish_draining()
                 return True
         self.stats.last_error = (f"returns for {spec.describe()} arrived when its file was no longer open; "
@@ -262,6 +260,11 @@ class Recording:
             self.draining = self.current
             self._drain_deadline = time.monotonic() + self.config.drain_timeout_s
         self.current = None
+
+    def _drain_complete(self) -> bool:
+        """The draining file holds the transitions its task's report counts."""
+        return (self.draining is not None and self._drain_expect is not None
+                and self.draining.count >= self._drain_expect)
 
     def _finish_draining(self) -> None:
         if self.draining is not None:
