@@ -89,7 +89,10 @@ class TransitionLayout:
         (`bad_flag`); obs, action, reward, next_obs: finite (`not_finite`) and inside float32's range
         (`overflow`, core/finite.py: the networks compute in float32).
         """
-        f = self.unpack(np.atleast_2d(data))
+        block = np.atleast_2d(np.asarray(data, dtype=np.float64))
+        if self._all_valid(block):   # the common case (the recorder's hot path): a few whole-block ops
+            return []
+        f = self.unpack(block)
         found = []
         with np.errstate(invalid="ignore"):
             for name in ("seq", "episode", "step"):
@@ -103,6 +106,16 @@ class TransitionLayout:
                 found.append((name, "not_finite", ~finite.all(axis=1)))
                 found.append((name, "overflow", (finite & (np.abs(v) > FLOAT32_MAX)).any(axis=1)))
         return [(name, reason, mask) for name, reason, mask in found if mask.any()]
+
+    def _all_valid(self, block: np.ndarray) -> bool:
+        o = self.offsets
+        if not np.isfinite(block).all():
+            return False
+        counters = block[:, [o["seq"], o["episode"], o["step"]]]
+        flags = block[:, [o["terminated"], o["truncated"]]]
+        return bool(np.abs(block).max(initial=0.0) <= FLOAT32_MAX and (counters >= 0).all()
+                    and (counters < 2.0 ** 53).all() and (counters == np.floor(counters)).all()
+                    and ((flags == 0.0) | (flags == 1.0)).all())
 
     def check_values(self, data: np.ndarray) -> None:
         """`value_problems` as an error: raises ObservationError (a ValueError) with the first problem's reason."""
