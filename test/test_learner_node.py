@@ -281,10 +281,12 @@ def test_a_killed_learner_resumes_from_its_last_checkpoint(rclpy_context, data_r
         probe.announce(data_root / "task0.mcap")
         _spin_until(executor, lambda: len(probe.checkpoints) == 1, "the checkpoint of task 0", 90)
         mtime = (ckpt / "task_00" / "manifest.json").stat().st_mtime_ns
+        # The worker serves every task: its pid now, so that the kill below follows the progress at once
+        # (waiting for diagnostics after it let the phase finish first on a fast CI machine).
+        worker = int(_diagnostic_values(probe, executor)["worker_pid"])
         probe.announce(data_root / "task1_big.mcap", [data_root / "task0.mcap", data_root / "task1_big.mcap"])
         _spin_until(executor, lambda: probe.progress and probe.progress[-1][1].get("phase") == "behavior"
                     and probe.progress[-1][1].get("step", 0) > 0, "task 1's behavior phase", 60)
-        worker = int(_diagnostic_values(probe, executor)["worker_pid"])
         procs[0].send_signal(signal.SIGKILL)                 # bash exec'd the learner: this is the node itself
         procs[0].wait(10)
         deadline = time.monotonic() + 10

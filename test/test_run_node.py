@@ -84,3 +84,49 @@ def test_keep_spinning_stops_the_spin_once_loop():
 
     assert common.run_node("idle", lambda: Node("idle"), (BadValue,), keep_spinning=keep) == 0
     assert calls == ["idle"] * 3
+
+
+
+BURST = """
+import sys, time
+from rclpy.node import Node
+from cugro_ros.nodes import common
+
+class Slow(Node):
+    def destroy_node(self):
+        time.sleep(0.2)        # a stop that takes a while (the recorder finishes a file here)
+        super().destroy_node()
+
+def ready(node):
+    print("spinning", flush=True)
+    return True
+
+code = common.run_node("burst", lambda: Slow("burst"), (ValueError,), keep_spinning=ready)
+print("returned", code, flush=True)
+sys.exit(code)
+"""
+
+
+@pytest.mark.parametrize("attempt", range(3))
+def test_a_burst_of_sigints_through_the_stop_is_a_clean_exit(attempt):
+    # launch sends a second SIGINT after the terminal's; in CI one landed between the first
+    # KeyboardInterrupt and the point where the old code began to ignore SIGINT (exit -2, traceback).
+    # From another process, as launch sends them: Ctrl-C, then SIGINTs every few microseconds.
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", BURST], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    assert proc.stdout.readline() == "spinning\n"
+    end = time.monotonic() + 0.6
+    while time.monotonic() < end and proc.poll() is None:
+        try:
+            os.kill(proc.pid, signal.SIGINT)
+        except ProcessLookupError:
+            break
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and "Traceback" not in err, (proc.returncode, err[-2000:])
+    assert "returned 0" in out

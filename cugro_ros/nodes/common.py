@@ -176,6 +176,7 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
     process (exit -2). SIGINT stays ignored after run_node returns; SIGTERM and SIGKILL still end a stop
     that hangs.
     """
+    _interrupt_once()
     rclpy.init(args=args, **(init_kwargs or {}))
     node = None
     try:
@@ -197,19 +198,53 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
             raise
         rclpy.logging.get_logger(name).debug(f"{type(exc).__name__} while the context shut down: {exc}")
     finally:
-        _ignore_further_sigint()
-        try:
-            if node is not None:
-                if before_destroy is not None:
-                    before_destroy(node)
-                node.destroy_node()
-        except KeyboardInterrupt:   # the second Ctrl-C landed before it could be ignored
+        if node is not None:
+            if before_destroy is not None:
+                before_destroy(node)
             node.destroy_node()
         rclpy.try_shutdown()
+        _ignore_sigint()
     return exit_code(node) if exit_code is not None else 0
 
 
-def _ignore_further_sigint() -> None:
-    if threading.current_thread() is threading.main_thread():
+def _interrupt_once() -> None:
+    """SIGINT raises KeyboardInterrupt the first time only; later ones are ignored.
+
+    Installed before rclpy.init() so that rclpy's C handler (which shuts the context down and wakes the
+    executor) chains to it. The handler itself decides, so no second SIGINT can slip in between the first
+    KeyboardInterrupt and a later `signal.signal(SIGINT, SIG_IGN)` (it did, under launch, in CI).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    interrupted = False
+
+    def handler(signum, frame):
+        nonlocal interrupted
+        if not interrupted:
+            interrupted = True
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+
+
+def _ignore_sigint() -> None:
+    """SIG_IGN from here on: Python's finalisation resets a Python-level handler to SIG_DFL (a SIGINT
+    then would kill the exiting process, exit -2) but leaves an ignored signal ignored.
+
+    A SIGINT that arrived just before the switch is reported by signal.signal() itself as "Signal 2
+    ignored due to race condition" (an unraisable OSError): ignoring it is what we want, so it is not shown.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
+    hook = sys.unraisablehook
+
+    def quiet(unraisable):
+        if not (isinstance(unraisable.exc_value, OSError) and "race condition" in str(unraisable.exc_value)):
+            hook(unraisable)
+
+    sys.unraisablehook = quiet
+    try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    finally:
+        sys.unraisablehook = hook
 
