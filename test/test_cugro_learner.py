@@ -100,13 +100,26 @@ def test_old_heads_are_distilled_and_the_new_head_is_fitted(datasets):
     assert results[1.0] < results[0.0] / 3
 
 
+def test_cugro_paper_is_cugro_with_the_papers_behavior_model_whatever_the_profile_says():
+    from cugro_ros.core.cugro.config import load_config
+    from cugro_ros.core.cugro.learner import CuGROLearner
+
+    config = load_config("test", {"behavior.task_conditioned": True})
+    paper, ours = METHODS["cugro_paper"], METHODS["cugro"]
+    assert CuGROLearner(config, "cugro_paper").config.behavior.task_conditioned is False
+    assert CuGROLearner(config, "cugro").config.behavior.task_conditioned is True
+    assert paper.configure(paper.configure(config)) == paper.configure(config)     # idempotent
+    assert ours.configure(config) is config
+    assert (paper.state_source, paper.distill) == (ours.state_source, ours.distill)
+
+
 @pytest.mark.parametrize("method", sorted(METHODS))
 def test_every_method_learns_a_two_task_sequence(datasets, method):
     replay = {}
     learner = _run(method, datasets, 2, hook=_capture_replay(replay))
     assert learner.num_tasks == 2 and learner.critic.num_heads == 2
     assert learner.act_batch(datasets[0].obs[:3], 0).shape == (3, datasets[0].act_dim)
-    assert (learner.state_model is not None) == (method in ("cugro", "no_distill"))
+    assert (learner.state_model is not None) == (method in ("cugro", "cugro_paper", "no_distill"))
     r = replay.get((1, "replay"))
     if method == "finetune":
         assert r is None                                                  # no replay at all

@@ -13,5 +13,6 @@ COMMAND_MODULES = [
     "train",
     "evaluate",
     "benchmark_continual",
+    "results_summary",
     "pipeline",
 ]

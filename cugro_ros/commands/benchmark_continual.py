@@ -15,43 +15,82 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--family", default="halfcheetah_vel", help="task family (default: halfcheetah_vel)")
     parser.add_argument("--tasks", type=int, default=4, help="number of tasks (the family's reference list)")
     parser.add_argument("--methods", default="cugro,oracle,finetune,noise,multitask",
-                        help="comma-separated: cugro, no_distill, noise, oracle, finetune, multitask")
+                        help="comma-separated: cugro, cugro_paper, no_distill, noise, oracle, finetune, multitask")
     parser.add_argument("--out", required=True, help="benchmark directory (re-running resumes)")
     parser.add_argument("--datasets", default=None, help="reuse the datasets in this directory instead of collecting")
     parser.add_argument("--collect-profile", default="cpu", help="collection profile when collecting (default: cpu)")
     parser.add_argument("--collect-jobs", type=int, default=1, help="parallel collection processes (default: 1)")
-    parser.add_argument("--seed", type=int, default=0, help="collection base seed (default: 0)")
+    parser.add_argument("--seed", type=int, default=0, help="collection base seed of a single run (default: 0)")
+    parser.add_argument("--seeds", default=None, metavar="S,S,...",
+                        help="learner seeds: one run per seed under OUT/collect_C/seed_S/, then OUT/aggregate.json "
+                             "(mean, std, 95%% interval) with error-bar plots")
+    parser.add_argument("--collect-seeds", default="0", metavar="C,C,...",
+                        help="with --seeds: collection base seeds, one dataset set each (default: 0)")
+    parser.add_argument("--aggregate-only", action="store_true",
+                        help="with --seeds: aggregate the runs already finished under OUT, train nothing")
+    parser.add_argument("--summary", default=None, metavar="FILE",
+                        help="with --seeds: merge this family's per-run metrics into FILE "
+                             "(docs/results/summary.json; `cugro results-summary` makes the README table)")
     parser.add_argument("--episodes", type=int, default=None, help="evaluation episodes per task (default: config)")
+    parser.add_argument("--eval-seed", type=int, default=None,
+                        help="first evaluation episode seed (episode e uses seed + e; default: config)")
     add_common_config_arguments(parser)
+
+
+def _seed_list(text: str, flag: str) -> list[int]:
+    try:
+        seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{flag} must be comma-separated integers, got '{text}'") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"{flag} must list distinct seeds, got '{text}'")
+    return seeds
 
 
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from cugro_ros.core.cugro.benchmark import run_benchmark
+    from cugro_ros.core.cugro.benchmark import run_benchmark, run_seeds
     from cugro_ros.core.cugro.checkpoint import CheckpointError
     from cugro_ros.core.cugro.config import ConfigError
     from cugro_ros.core.cugro.learner import LearnerError
     from cugro_ros.core.cugro.loops import ProgressLog
     from cugro_ros.core.cugro.methods import parse_methods
     from cugro_ros.core.data import DatasetError
+    from cugro_ros.core.evaluation.aggregate import format_aggregate_table, update_summary
     from cugro_ros.core.evaluation.report import format_table
     from cugro_ros.core.tasks import TaskSpecError
 
     try:
         if args.episodes is not None:
             args.overrides.append(f"evaluation.episodes={args.episodes}")
+        if args.eval_seed is not None:
+            args.overrides.append(f"evaluation.seed={args.eval_seed}")
         config = load_config_from_args(args)
         methods = parse_methods(args.methods)
+        seeds = _seed_list(args.seeds, "--seeds") if args.seeds is not None else None
+        collect_seeds = _seed_list(args.collect_seeds, "--collect-seeds")
+        if seeds is None and (args.aggregate_only or args.summary):
+            raise ValueError("--aggregate-only and --summary need --seeds")
     except (ConfigError, ValueError) as exc:
         print(f"cugro benchmark-continual: {exc}", file=sys.stderr)
         return 2
+    log = ProgressLog(enabled=not args.quiet)
     try:
-        doc = run_benchmark(args.family, args.tasks, config, methods, args.out, args.datasets, args.collect_profile,
-                            args.collect_jobs, args.seed, ProgressLog(enabled=not args.quiet))
-    except (CheckpointError, LearnerError, DatasetError, TaskSpecError) as exc:
+        if seeds is None:
+            doc = run_benchmark(args.family, args.tasks, config, methods, args.out, args.datasets,
+                                args.collect_profile, args.collect_jobs, args.seed, log)
+            print(format_table(doc))
+            print(f"results: {args.out}/results.json")
+            return 0
+        doc = run_seeds(args.family, args.tasks, config, methods, args.out, seeds, collect_seeds, args.datasets,
+                        args.collect_profile, args.collect_jobs, log, train=not args.aggregate_only)
+    except (CheckpointError, LearnerError, DatasetError, TaskSpecError, ValueError) as exc:
         print(f"cugro benchmark-continual: {exc}", file=sys.stderr)
         return 2
-    print(format_table(doc))
-    print(f"results: {args.out}/results.json")
+    print(format_aggregate_table(doc))
+    print(f"aggregate: {args.out}/aggregate.json")
+    if args.summary:
+        path = update_summary(args.summary, args.family, doc)
+        print(f"summary: {path}")
     return 0

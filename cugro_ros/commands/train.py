@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("datasets", nargs="+", metavar="DATASET",
                         help="one dataset per task, in order: an .mcap file, a directory of .mcap files, or .npz")
     parser.add_argument("--method", default="cugro",
-                        help="cugro, no_distill, noise, oracle, finetune or multitask (default: cugro)")
+                        help="cugro, cugro_paper, no_distill, noise, oracle, finetune or multitask (default: cugro)")
     parser.add_argument("--out", required=True, help="run directory: task_NN/ checkpoints; an existing one resumes")
     parser.add_argument("--final", action="store_true",
                         help="the last DATASET ends the sequence (with state.train_on_final_task: false the "

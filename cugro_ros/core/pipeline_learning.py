@@ -256,6 +256,7 @@ def learn_next_task(req: LearnRequest, sink: ProgressSink) -> dict[str, Any]:
         raise LearnJobError(str(exc)) from None
     if method.joint:
         raise LearnJobError("method 'multitask' learns every task in one stage: use `cugro train`, not the node")
+    config = method.configure(config)
     try:
         dataset = read_dataset(req.paths)
     except DatasetError as exc:

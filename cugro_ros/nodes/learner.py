@@ -153,6 +153,7 @@ def check_params(p: LearnerParams) -> dict[str, Any]:
         config = load_learning_config(p.config, overrides)
     except LearnJobError as exc:
         raise ConfigError(f"config/config_overrides: {exc}") from None
+    config = method.configure(config)
     if not p.checkpoint_dir:
         raise ConfigError("checkpoint_dir must not be empty")
     try:
@@ -308,7 +309,8 @@ class LearnerNode(Node):
     def _declare_parameters(self) -> LearnerParams:
         d = LearnerParams()
         docs = {
-            "method": "cugro (the paper), no_distill, noise, oracle or finetune",
+            "method": "cugro (the paper; mu(a | s, k) where the profile says so), cugro_paper (mu(a | s) always), "
+                      "no_distill, noise, oracle or finetune",
             "config": "learner profile (config/learner_<name>.yaml: test, cpu, paper) or a YAML file",
             "config_overrides": "dotted config overrides applied to the profile, e.g. ['critic.steps=500']",
             "checkpoint_dir": "run directory: task_NN/ checkpoints and the learner_state.json ledger; an existing "

@@ -1,9 +1,19 @@
 """The continual benchmark: one task sequence, every method on the same datasets, one results file.
 
+One run (`run_benchmark`):
+
     OUT/datasets/            the collected datasets (reused when present, or --datasets DIR)
     OUT/<method>/task_NN/    each method's checkpoints (resumable), evaluations.json, results.json
     OUT/results.json         all methods (docs/results-schema.md)
     OUT/scores_<method>.png  OUT/final_scores.png   OUT/table.txt
+
+Several seeds (`run_seeds`): one run per (collection seed C, learner seed S), then the aggregate:
+
+    OUT/collect_C/datasets/  datasets collected with base seed C (or --datasets DIR for one C)
+    OUT/collect_C/seed_S/    one run as above, learner config seed = S (datasets not copied)
+    OUT/aggregate.json       mean, std and 95% interval per metric and method (evaluation/aggregate.py)
+    OUT/final_scores.png     mean final scores with 95% intervals; OUT/scores_<method>.png mean matrices
+    OUT/table.txt            the aggregate table
 """
 
 from __future__ import annotations
@@ -20,6 +30,7 @@ from cugro_ros.core.cugro.loops import ProgressLog
 from cugro_ros.core.cugro.methods import Method
 from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.data import DatasetError
+from cugro_ros.core.evaluation.aggregate import aggregate, format_aggregate_table, plot_aggregate
 from cugro_ros.core.evaluation.continual import MethodEvaluator, dataset_summary
 from cugro_ros.core.evaluation.report import format_table, plot_results, results_document, write_json
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
@@ -100,4 +111,51 @@ def run_benchmark(family: str, num_tasks: int, config: CuGROConfig, methods: Seq
     table = format_table(doc)
     (out / "table.txt").write_text(table + "\n")
     log.info("plots: " + ", ".join(str(p) for p in plots))
+    return doc
+
+
+def run_label(collect_seed: int, seed: int) -> str:
+    return f"collect_{collect_seed}/seed_{seed}"
+
+
+def run_seeds(family: str, num_tasks: int, config: CuGROConfig, methods: Sequence[Method],
+              out_dir: str | os.PathLike, seeds: Sequence[int], collect_seeds: Sequence[int] = (0,),
+              datasets_dir: str | os.PathLike | None = None, collect_profile: str = "cpu", collect_jobs: int = 1,
+              log: ProgressLog | None = None, train: bool = True) -> dict[str, Any]:
+    """Every method for every (collection seed, learner seed); the aggregate of the runs that finished.
+
+    Resumable as one run is; `train=False` only aggregates the runs already on disk (one process per
+    seed can run the same OUT in parallel, each with its own --seeds, then one aggregates).
+    """
+    log = log or ProgressLog()
+    out = Path(out_dir)
+    if datasets_dir is not None and len(collect_seeds) != 1:
+        raise ValueError("--datasets gives the datasets of one collection seed: pass a single --collect-seeds")
+    docs: dict[str, dict[str, Any]] = {}
+    seeds_of: dict[str, dict[str, int]] = {}
+    for c in collect_seeds:
+        data = Path(datasets_dir) if datasets_dir is not None else out / f"collect_{c}" / "datasets"
+        if train and datasets_dir is None:
+            ensure_datasets(family, num_tasks, data, collect_profile, c, collect_jobs, log)
+        for s in seeds:
+            label = run_label(c, s)
+            run_dir = out / label
+            if train:
+                log.info(f"=== {family}: run {label} ({len(methods)} method(s))")
+                docs[label] = run_benchmark(family, num_tasks, config.replace(seed=s), methods, run_dir, data,
+                                            collect_profile, collect_jobs, c, log)
+            elif (run_dir / "results.json").is_file():
+                import json
+
+                docs[label] = json.loads((run_dir / "results.json").read_text())
+            else:
+                log.info(f"run {label}: no results.json yet, left out of the aggregate")
+                continue
+            seeds_of[label] = {"collect_seed": c, "seed": s}
+    if not docs:
+        raise DatasetError(f"no finished runs under {out} for seeds {list(seeds)}")
+    doc = aggregate(docs, seeds_of)
+    write_json(out / "aggregate.json", doc)
+    plot_aggregate(doc, out)
+    (out / "table.txt").write_text(format_aggregate_table(doc) + "\n")
     return doc

@@ -209,8 +209,8 @@ class CuGROLearner:
     """The three models, the per-task records and Algorithm 1. One instance per run of a method."""
 
     def __init__(self, config: CuGROConfig, method: Method | str, log: ProgressLog | None = None):
-        self.config = config
         self.method = get_method(method) if isinstance(method, str) else method
+        self.config = config = self.method.configure(config)
         self.log = log or ProgressLog(enabled=False)
         self.records: list[TaskRecord] = []
         self.frame = PolicyFrame(config.normalization.policy_frame, self.records)

@@ -12,6 +12,11 @@ heads:
 | finetune   | none                        | none                 | not trained                   |
 | multitask  | all datasets at once, trained from scratch in one stage (real MC returns for all heads) |
 
+`cugro_paper` is `cugro` with the paper's unconditioned behavior model mu(a | s) whatever the profile
+says (`behavior.task_conditioned: false`), so that one benchmark shows the paper's model beside ours
+(the `cpu` profile's mu(a | s, k), a departure from the paper). A method's `config_overrides` are
+applied by `configure`, which every learner calls on its config.
+
 Noise states are drawn in task k's normalised space and denormalised with task k's normaliser, so
 they cover the same box as task k's real states. `oracle` and `multitask` need the old datasets,
 given explicitly to `learn_task(..., old_datasets=...)` / `learn_joint(...)`.
@@ -29,6 +34,22 @@ class Method:
     distill: bool              # old heads trained on replayed pairs (labels: old critic, or real returns)
     joint: bool = False        # multitask: one stage over all datasets
     doc: str = ""
+    config_overrides: tuple[tuple[str, object], ...] = ()   # dotted config keys this method fixes
+
+    def configure(self, config):
+        """`config` with this method's overrides (idempotent; the config itself when there are none)."""
+        if not self.config_overrides:
+            return config
+        current = config.to_dict()
+
+        def value(key: str):
+            node = current
+            for part in key.split("."):
+                node = node[part]
+            return node
+
+        changes = {k: v for k, v in self.config_overrides if value(k) != v}
+        return config.replace(**changes) if changes else config
 
     @property
     def replays(self) -> bool:
@@ -52,6 +73,8 @@ METHODS: dict[str, Method] = {
     m.name: m
     for m in (
         Method("cugro", "generated", True, doc="dual generative replay + critic distillation (the paper)"),
+        Method("cugro_paper", "generated", True, doc="cugro with the paper's behavior model mu(a | s)",
+               config_overrides=(("behavior.task_conditioned", False),)),
         Method("no_distill", "generated", False, doc="ablation: generative replay, no critic distillation"),
         Method("noise", "noise", True, doc="replay Gaussian-noise states (baseline)"),
         Method("oracle", "real", True, doc="replay the real old data (upper bound)"),
@@ -59,7 +82,8 @@ METHODS: dict[str, Method] = {
         Method("multitask", "real", True, joint=True, doc="train once on all real datasets (upper bound)"),
     )
 }
-ALIASES = {"no-distill": "no_distill", "none": "finetune", "fine-tune": "finetune", "multi-task": "multitask"}
+ALIASES = {"cugro-paper": "cugro_paper",
+           "no-distill": "no_distill", "none": "finetune", "fine-tune": "finetune", "multi-task": "multitask"}
 
 
 def get_method(name: str) -> Method:

@@ -87,8 +87,8 @@ class ContinualTrainer:
                  log: ProgressLog | None = None, final: bool = True):
         """`final`: the datasets given to `run` end the sequence (the state model may be skipped on the
         last one if `state.train_on_final_task` is false)."""
-        self.config = config
         self.method = get_method(method) if isinstance(method, str) else method
+        self.config = self.method.configure(config)
         self.out_dir = Path(out_dir)
         self.log = log or ProgressLog()
         self.final = final

@@ -118,51 +118,69 @@ def format_table(doc: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def plot_results(doc: Mapping[str, Any], out_dir: str | os.PathLike) -> list[Path]:
-    """scores_<method>.png (the S matrix as a heatmap) per method and final_scores.png (bars per task)."""
+def plot_score_matrix(matrix: Sequence[Sequence[float | None]], title: str, path: Path) -> Path:
+    """The K x K matrix S as a heatmap with its values written in (None cells left blank)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    k = len(matrix)
+    s = np.array([[np.nan if v is None else v for v in row] for row in matrix], dtype=float)
+    finite = np.isfinite(s).any()
+    fig, ax = plt.subplots(figsize=(1.2 * k + 2.5, 1.0 * k + 1.8))
+    im = ax.imshow(s, vmin=min(0.0, np.nanmin(s) if finite else 0.0), vmax=max(1.0, np.nanmax(s) if finite else 1.0),
+                   cmap="viridis")
+    for i in range(k):
+        for j in range(k):
+            if np.isfinite(s[i, j]):
+                ax.text(j, i, f"{s[i, j]:.2f}", ha="center", va="center", color="w", fontsize=9)
+    ax.set_xticks(range(k), [f"task {j}" for j in range(k)])
+    ax.set_yticks(range(k), [f"after {i}" for i in range(k)])
+    ax.set_xlabel("evaluated on")
+    ax.set_ylabel("after learning")
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_final_scores(bars: Mapping[str, tuple[Sequence[float], Sequence[Sequence[float]] | None]], k: int,
+                      title: str, path: Path) -> Path:
+    """Grouped bars: per task, one bar per method (`bars`: name -> (K heights, [K below, K above] errors or None))."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * k * max(1, len(bars)) / 2), 3.8))
+    width = 0.8 / max(1, len(bars))
+    for n, (name, (heights, err)) in enumerate(bars.items()):
+        ax.bar(np.arange(k) + n * width - 0.4 + width / 2, heights, width, yerr=err, capsize=3 if err else 0,
+               label=name)
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xticks(range(k), [f"task {j}" for j in range(k)])
+    ax.set_ylabel("normalised score after the last task")
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_results(doc: Mapping[str, Any], out_dir: str | os.PathLike) -> list[Path]:
+    """scores_<method>.png (the S matrix as a heatmap) per method and final_scores.png (bars per task)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     k = len(doc["tasks"])
     for name, m in doc["methods"].items():
-        s = np.array([[np.nan if v is None else v for v in row] for row in m["scores"]], dtype=float)
-        fig, ax = plt.subplots(figsize=(1.2 * k + 2.5, 1.0 * k + 1.8))
-        im = ax.imshow(s, vmin=min(0.0, np.nanmin(s) if np.isfinite(s).any() else 0.0),
-                       vmax=max(1.0, np.nanmax(s) if np.isfinite(s).any() else 1.0), cmap="viridis")
-        for i in range(k):
-            for j in range(k):
-                if np.isfinite(s[i, j]):
-                    ax.text(j, i, f"{s[i, j]:.2f}", ha="center", va="center", color="w", fontsize=9)
-        ax.set_xticks(range(k), [f"task {j}" for j in range(k)])
-        ax.set_yticks(range(k), [f"after {i}" for i in range(k)])
-        ax.set_xlabel("evaluated on")
-        ax.set_ylabel("after learning")
-        ax.set_title(f"{name}: normalised score")
-        fig.colorbar(im, ax=ax)
-        fig.tight_layout()
-        path = out_dir / f"scores_{name}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
-    names = list(doc["methods"])
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * k * max(1, len(names)) / 2), 3.8))
-    width = 0.8 / max(1, len(names))
-    for n, name in enumerate(names):
-        finals = [np.nan if v is None else v for v in doc["methods"][name]["final_scores"]]
-        ax.bar(np.arange(k) + n * width - 0.4 + width / 2, finals, width, label=name)
-    ax.axhline(1.0, color="k", lw=0.8, ls="--")
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xticks(range(k), [f"task {j}" for j in range(k)])
-    ax.set_ylabel("normalised score after the last task")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out_dir / "final_scores.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    paths.append(path)
+        paths.append(plot_score_matrix(m["scores"], f"{name}: normalised score", out_dir / f"scores_{name}.png"))
+    bars = {name: ([np.nan if v is None else v for v in m["final_scores"]], None) for name, m in doc["methods"].items()}
+    paths.append(plot_final_scores(bars, k, "", out_dir / "final_scores.png"))
     return paths

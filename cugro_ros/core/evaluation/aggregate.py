@@ -1,0 +1,279 @@
+"""Results over several seeds: per-metric mean, standard deviation and 95% interval; the summary file.
+
+A multi-seed benchmark has one results document (docs/results-schema.md) per run, a run being one
+(collection seed, learner seed) pair. `aggregate` reduces them to one document:
+
+    stats(x_1..x_n) = mean, sample std (ddof 1), 95% interval mean +- t_{0.975, n-1} std / sqrt(n)
+    margin(A, B)    = stats of the per-run differences A_r - B_r (paired: same datasets, same seed)
+    gap closed      = (mean A - mean F) / (mean O - mean F)            A = cugro, F = finetune, O = oracle
+    ratio to oracle = mean A / mean O
+
+With one run the std and the interval are None (no spread can be measured from one value).
+`summary_entry` is one family's entry of docs/results/summary.json; `format_summary_table` the
+Markdown table the README shows, generated from that file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+AGGREGATE_FORMAT = "cugro-aggregate"
+AGGREGATE_VERSION = 1
+SUMMARY_METRICS = ("final_average", "mean_forgetting", "backward_transfer")
+
+# t_{0.975, df} for df = 1..30 (scipy.stats.t.ppf, 6 decimals); beyond, the Cornish-Fisher expansion
+# (error < 1e-4 at df 31). No scipy dependency for one quantile.
+_T975 = (12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004, 2.262157, 2.228139,
+         2.200985, 2.178813, 2.160369, 2.144787, 2.13145, 2.119905, 2.109816, 2.100922, 2.093024, 2.085963,
+         2.079614, 2.073873, 2.068658, 2.063899, 2.059539, 2.055529, 2.051831, 2.048407, 2.04523, 2.042272)
+
+
+def t975(df: int) -> float:
+    """The 97.5% quantile of Student's t with `df` degrees of freedom (df >= 1)."""
+    if df < 1:
+        raise ValueError(f"t975 needs df >= 1, got {df}")
+    if df <= len(_T975):
+        return _T975[df - 1]
+    z = 1.959963984540054
+    return z + (z ** 3 + z) / (4 * df) + (5 * z ** 5 + 16 * z ** 3 + 3 * z) / (96 * df * df)
+
+
+def stats(values: Sequence[float | None]) -> dict[str, Any]:
+    """mean, std, 95% interval and n of the measured values (None entries are left out and counted)."""
+    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    n = len(vals)
+    out: dict[str, Any] = {"values": [None if v is None else float(v) for v in values], "n": n,
+                           "missing": len(values) - n, "mean": None, "std": None, "ci95": None}
+    if n == 0:
+        return out
+    mean = float(np.mean(vals))
+    out["mean"] = mean
+    if n >= 2:
+        std = float(np.std(vals, ddof=1))
+        half = t975(n - 1) * std / math.sqrt(n)
+        out["std"], out["ci95"] = std, [mean - half, mean + half]
+    return out
+
+
+def _matrix_stats(matrices: Sequence[Sequence[Sequence[float | None]]]) -> tuple[list, list]:
+    """Element-wise mean and std (None where no run measured the cell)."""
+    k = len(matrices[0])
+    mean = [[None] * k for _ in range(k)]
+    std = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(k):
+            s = stats([m[i][j] for m in matrices])
+            mean[i][j], std[i][j] = s["mean"], s["std"]
+    return mean, std
+
+
+def aggregate(runs: Mapping[str, Mapping[str, Any]], run_seeds: Mapping[str, Mapping[str, int]]) -> dict[str, Any]:
+    """One document from the runs' results documents (`runs`: label -> results.json content).
+
+    Only methods every run has are aggregated (a run still going has fewer); `partial` lists the others.
+    """
+    labels = list(runs)
+    if not labels:
+        raise ValueError("aggregate needs at least one run")
+    first = runs[labels[0]]
+    k = len(first["tasks"])
+    for label in labels[1:]:
+        if [t.get("index") for t in runs[label]["tasks"]] != [t.get("index") for t in first["tasks"]]:
+            raise ValueError(f"run {label} has another task sequence than run {labels[0]}")
+    names: list[str] = []
+    for label in labels:
+        names += [n for n in runs[label]["methods"] if n not in names]
+    complete = [n for n in names if all(n in runs[label]["methods"] for label in labels)]
+    methods: dict[str, Any] = {}
+    for name in complete:
+        entries = [runs[label]["methods"][name] for label in labels]
+        mean, std = _matrix_stats([e["scores"] for e in entries])
+        methods[name] = {
+            **{metric: stats([e[metric] for e in entries]) for metric in SUMMARY_METRICS},
+            "final_scores": [stats([e["final_scores"][j] for e in entries]) for j in range(k)],
+            "scores_mean": mean,
+            "scores_std": std,
+            "train_seconds": stats([e["wall_time"]["train_seconds"] for e in entries]),
+        }
+    return {
+        "format": AGGREGATE_FORMAT,
+        "version": AGGREGATE_VERSION,
+        "family": first.get("family"),
+        "profile": first.get("profile"),
+        "tasks": first["tasks"],
+        "evaluation": first.get("evaluation"),
+        "runs": [{"label": label, **run_seeds[label]} for label in labels],
+        "methods": methods,
+        "partial": [n for n in names if n not in complete],
+        "comparisons": comparisons(runs, labels, complete),
+    }
+
+
+def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
+                methods: Sequence[str]) -> dict[str, Any]:
+    """Each replay method against finetune and oracle, on the final average (the issue's targets)."""
+    def finals(name: str) -> list[float | None]:
+        return [runs[label]["methods"][name]["final_average"] for label in labels]
+
+    out: dict[str, Any] = {}
+    if "finetune" not in methods:
+        return out
+    f = finals("finetune")
+    for name in methods:
+        if name in ("finetune", "oracle", "multitask"):
+            continue
+        a = finals(name)
+        entry: dict[str, Any] = {
+            "margin_over_finetune": stats([None if x is None or y is None else x - y for x, y in zip(a, f,
+                                                                                                    strict=True)])}
+        if "oracle" in methods:
+            o = finals("oracle")
+            ma, mf, mo = (stats(v)["mean"] for v in (a, f, o))
+            if None not in (ma, mf, mo):
+                entry["gap_closed"] = (ma - mf) / (mo - mf) if abs(mo - mf) > 1e-9 else None
+                entry["ratio_to_oracle"] = ma / mo if abs(mo) > 1e-9 else None
+                entry["oracle_above_finetune"] = mo > mf
+        out[name] = entry
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Tables
+
+
+def _pm(s: Mapping[str, Any], width: int = 0) -> str:
+    if s["mean"] is None:
+        text = "-"
+    elif s["std"] is None:
+        text = f"{s['mean']:.3f}"
+    else:
+        text = f"{s['mean']:.3f} ± {s['std']:.3f}"
+    return f"{text:>{width}}" if width else text
+
+
+def format_aggregate_table(doc: Mapping[str, Any]) -> str:
+    """Mean ± std over runs per method: final average, forgetting, BWT, per-task final scores."""
+    k = len(doc["tasks"])
+    n = len(doc["runs"])
+    head = (f"{'method':12s} {'final avg':>15s} {'forget':>15s} {'BWT':>15s} "
+            + " ".join(f"{'task' + str(j):>15s}" for j in range(k)))
+    lines = [f"{doc.get('family')}: mean ± std over {n} run(s)", head, "-" * len(head)]
+    for name, m in doc["methods"].items():
+        lines.append(f"{name:12s} {_pm(m['final_average'], 15)} {_pm(m['mean_forgetting'], 15)} "
+                     f"{_pm(m['backward_transfer'], 15)} " + " ".join(_pm(s, 15) for s in m["final_scores"]))
+    for name, c in doc["comparisons"].items():
+        margin = c["margin_over_finetune"]
+        ci = margin["ci95"]
+        text = f"{name} - finetune: {_pm(margin)}" + (f", 95% interval [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+        if c.get("gap_closed") is not None:
+            text += f"; gap closed {c['gap_closed']:.2f}, ratio to oracle {c['ratio_to_oracle']:.2f}"
+        lines.append(text)
+    if doc.get("partial"):
+        lines.append(f"(not in every run yet: {', '.join(doc['partial'])})")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# docs/results/summary.json and the README table
+
+
+def summary_entry(doc: Mapping[str, Any]) -> dict[str, Any]:
+    """One family's entry of summary.json: per method the per-run values of each metric."""
+    return {
+        "seeds": [r["seed"] for r in doc["runs"]],
+        "collect_seeds": [r["collect_seed"] for r in doc["runs"]],
+        "tasks": [t.get("params") for t in doc["tasks"]],
+        "profile": doc.get("profile"),
+        "evaluation": doc.get("evaluation"),
+        "methods": {name: {metric: m[metric]["values"] for metric in SUMMARY_METRICS}
+                    for name, m in doc["methods"].items()},
+    }
+
+
+def merge_summary(summary: Mapping[str, Any] | None, family: str, entry: Mapping[str, Any]) -> dict[str, Any]:
+    families = dict((summary or {}).get("families", {}))
+    families[family] = dict(entry)
+    return {"families": dict(sorted(families.items()))}
+
+
+def update_summary(path, family: str, doc: Mapping[str, Any]):
+    """Merge `doc` (an aggregate) into the summary file at `path` as `family`'s entry; the path."""
+    import json
+    from pathlib import Path
+
+    from cugro_ros.core.evaluation.report import write_json
+
+    path = Path(path)
+    current = None
+    if path.is_file():
+        try:
+            current = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON ({exc}); move it away to start a new summary") from None
+        if not isinstance(current, dict) or not isinstance(current.get("families", {}), dict):
+            raise ValueError(f"{path}: not a results summary (no 'families' object)")
+    return write_json(path, merge_summary(current, family, summary_entry(doc)))
+
+
+def format_summary_table(summary: Mapping[str, Any]) -> str:
+    """The README's results table (Markdown) from summary.json: mean ± std and the targets' ratios."""
+    lines = ["| family | method | runs | final average | mean forgetting | BWT | gap closed | vs oracle |",
+             "|---|---|---|---|---|---|---|---|"]
+    for family, entry in summary["families"].items():
+        methods = entry["methods"]
+        means = {name: stats(m["final_average"])["mean"] for name, m in methods.items()}
+        f, o = means.get("finetune"), means.get("oracle")
+        for name, m in methods.items():
+            gap = ratio = "-"
+            a = means[name]
+            if name not in ("finetune", "oracle", "multitask") and None not in (a, f, o) and abs(o - f) > 1e-9:
+                gap, ratio = f"{(a - f) / (o - f):.2f}", f"{a / o:.2f}"
+            lines.append(f"| {family} | {name} | {stats(m['final_average'])['n']} | {_pm(stats(m['final_average']))} "
+                         f"| {_pm(stats(m['mean_forgetting']))} | {_pm(stats(m['backward_transfer']))} "
+                         f"| {gap} | {ratio} |")
+    return "\n".join(lines)
+
+
+README_BEGIN = "<!-- results-summary:begin (generated from docs/results/summary.json: cugro results-summary) -->"
+README_END = "<!-- results-summary:end -->"
+
+
+def replace_readme_table(readme: str, table: str) -> str:
+    """`readme` with the text between the markers replaced by `table`; ValueError without markers."""
+    start, end = readme.find(README_BEGIN), readme.find(README_END)
+    if start < 0 or end < start:
+        raise ValueError(f"the README has no '{README_BEGIN}' ... '{README_END}' block")
+    return readme[:start + len(README_BEGIN)] + "\n" + table + "\n" + readme[end:]
+
+
+# --------------------------------------------------------------------------------------------
+# Plots
+
+
+def plot_aggregate(doc: Mapping[str, Any], out_dir) -> list:
+    """final_scores.png: per task and method, mean over runs with the 95% interval (none with one run);
+    scores_<method>.png: the S matrix averaged over runs."""
+    from pathlib import Path
+
+    from cugro_ros.core.evaluation.report import plot_final_scores, plot_score_matrix
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    k, n = len(doc["tasks"]), len(doc["runs"])
+    bars = {}
+    for name, m in doc["methods"].items():
+        cells = m["final_scores"]
+        heights = [np.nan if c["mean"] is None else c["mean"] for c in cells]
+        err = [[0.0 if c["ci95"] is None else c["mean"] - c["ci95"][0] for c in cells],
+               [0.0 if c["ci95"] is None else c["ci95"][1] - c["mean"] for c in cells]]
+        bars[name] = (heights, err)
+    paths = [plot_final_scores(bars, k, f"{doc.get('family')}: mean and 95% interval over {n} run(s)",
+                               out_dir / "final_scores.png")]
+    for name, m in doc["methods"].items():
+        paths.append(plot_score_matrix(m["scores_mean"], f"{name}: mean normalised score, {n} run(s)",
+                                       out_dir / f"scores_{name}.png"))
+    return paths

@@ -1,0 +1,99 @@
+"""Statistics over seeds, the summary file and the README table generated from it."""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from cugro_ros.cli import main as cugro_main
+from cugro_ros.core.evaluation.aggregate import (
+    README_BEGIN,
+    README_END,
+    aggregate,
+    format_summary_table,
+    merge_summary,
+    replace_readme_table,
+    stats,
+    summary_entry,
+    t975,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_stats_are_mean_sample_std_and_the_t_interval():
+    s = stats([1.0, 2.0, 3.0])
+    assert s["mean"] == 2.0 and s["std"] == 1.0 and s["n"] == 3
+    half = 4.302652729911275 / math.sqrt(3)           # t_{0.975, 2}
+    assert s["ci95"] == pytest.approx([2.0 - half, 2.0 + half])
+    one = stats([0.5])
+    assert one["mean"] == 0.5 and one["std"] is None and one["ci95"] is None
+    gaps = stats([0.4, None, 0.6])
+    assert gaps["n"] == 2 and gaps["missing"] == 1 and gaps["mean"] == pytest.approx(0.5)
+    assert stats([])["mean"] is None
+    assert t975(31) == pytest.approx(2.039513, abs=1e-4) and t975(100) == pytest.approx(1.983972, abs=1e-5)
+
+
+def _doc(finals: dict[str, float], index_offset: int = 0) -> dict:
+    k = 2
+    methods = {}
+    for name, f in finals.items():
+        scores = [[f, None], [f, f]]
+        methods[name] = {"scores": scores, "final_scores": [f, f], "final_average": f, "mean_forgetting": 0.1,
+                         "backward_transfer": -0.1, "wall_time": {"train_seconds": 10.0}}
+    return {"family": "fam", "profile": "test", "tasks": [{"index": i + index_offset, "params": {"p": i}}
+                                                          for i in range(k)],
+            "evaluation": {"episodes": 1, "seed": 7}, "methods": methods}
+
+
+def test_margins_are_paired_and_the_gap_uses_the_means():
+    runs = {"a": _doc({"finetune": 0.5, "oracle": 0.9, "cugro": 0.8}),
+            "b": _doc({"finetune": 0.7, "oracle": 1.1, "cugro": 1.1, "noise": 0.2})}
+    agg = aggregate(runs, {"a": {"collect_seed": 0, "seed": 0}, "b": {"collect_seed": 0, "seed": 1}})
+    assert list(agg["methods"]) == ["finetune", "oracle", "cugro"] and agg["partial"] == ["noise"]
+    c = agg["comparisons"]["cugro"]
+    assert c["margin_over_finetune"]["values"] == pytest.approx([0.3, 0.4])
+    assert c["gap_closed"] == pytest.approx((0.95 - 0.6) / (1.0 - 0.6))
+    assert c["ratio_to_oracle"] == pytest.approx(0.95)
+    assert agg["methods"]["cugro"]["scores_mean"][1][0] == pytest.approx(0.95)
+    assert agg["methods"]["cugro"]["scores_mean"][0][1] is None
+    with pytest.raises(ValueError, match="another task sequence"):
+        aggregate({"a": runs["a"], "c": _doc({"finetune": 0.5}, index_offset=3)},
+                  {"a": {"collect_seed": 0, "seed": 0}, "c": {"collect_seed": 0, "seed": 1}})
+
+
+def test_summary_entries_merge_by_family_and_make_the_table():
+    runs = {"a": _doc({"finetune": 0.5, "oracle": 0.9, "cugro": 0.8})}
+    agg = aggregate(runs, {"a": {"collect_seed": 0, "seed": 0}})
+    summary = merge_summary({"families": {"other": {"methods": {}}}}, "fam", summary_entry(agg))
+    assert list(summary["families"]) == ["fam", "other"]
+    assert summary["families"]["fam"]["methods"]["cugro"]["final_average"] == [0.8]
+    table = format_summary_table(summary)
+    assert "| fam | cugro | 1 | 0.800 | 0.100 | -0.100 | 0.75 | 0.89 |" in table
+    with pytest.raises(ValueError, match="no"):
+        replace_readme_table("no markers here", table)
+    text = f"head\n{README_BEGIN}\nold\n{README_END}\ntail\n"
+    assert replace_readme_table(text, "NEW") == f"head\n{README_BEGIN}\nNEW\n{README_END}\ntail\n"
+
+
+def test_results_summary_rewrites_and_checks_a_readme(tmp_path, capsys):
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps(merge_summary(None, "fam", summary_entry(
+        aggregate({"a": _doc({"finetune": 0.5, "cugro": 0.6})}, {"a": {"collect_seed": 0, "seed": 0}})))))
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n{README_BEGIN}\nstale\n{README_END}\n")
+    assert cugro_main(["results-summary", "--summary", str(summary), "--readme", str(readme), "--check"]) == 1
+    assert cugro_main(["results-summary", "--summary", str(summary), "--readme", str(readme)]) == 0
+    assert cugro_main(["results-summary", "--summary", str(summary), "--readme", str(readme), "--check"]) == 0
+    assert "| fam | cugro | 1 | 0.600 |" in readme.read_text()
+    (tmp_path / "bad.json").write_text("{")
+    capsys.readouterr()
+    assert cugro_main(["results-summary", "--summary", str(tmp_path / "bad.json")]) == 2
+    assert "bad.json: not a readable results summary" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not (ROOT / "docs" / "results" / "summary.json").is_file(), reason="no summary committed yet")
+def test_the_readme_table_is_the_one_the_committed_summary_gives():
+    assert cugro_main(["results-summary", "--summary", str(ROOT / "docs" / "results" / "summary.json"),
+                       "--readme", str(ROOT / "README.md"), "--check"]) == 0
