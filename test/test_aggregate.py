@@ -51,7 +51,10 @@ def test_margins_are_paired_and_the_gap_uses_the_means():
     runs = {"a": _doc({"finetune": 0.5, "oracle": 0.9, "cugro": 0.8}),
             "b": _doc({"finetune": 0.7, "oracle": 1.1, "cugro": 1.1, "noise": 0.2})}
     agg = aggregate(runs, {"a": {"collect_seed": 0, "seed": 0}, "b": {"collect_seed": 0, "seed": 1}})
-    assert list(agg["methods"]) == ["finetune", "oracle", "cugro"] and agg["partial"] == ["noise"]
+    assert list(agg["methods"]) == ["finetune", "oracle", "cugro", "noise"] and agg["partial"] == ["noise"]
+    assert agg["methods"]["noise"]["runs"] == ["b"] and agg["methods"]["noise"]["final_average"]["n"] == 1
+    assert agg["comparisons"]["noise"]["margin_over_finetune"]["values"] == pytest.approx([-0.5])  # run b only
+    assert summary_entry(agg)["methods"]["noise"]["final_average"] == [None, 0.2]
     c = agg["comparisons"]["cugro"]
     assert c["margin_over_finetune"]["values"] == pytest.approx([0.3, 0.4])
     assert c["gap_closed"] == pytest.approx((0.95 - 0.6) / (1.0 - 0.6))

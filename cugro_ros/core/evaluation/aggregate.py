@@ -74,7 +74,8 @@ def _matrix_stats(matrices: Sequence[Sequence[Sequence[float | None]]]) -> tuple
 def aggregate(runs: Mapping[str, Mapping[str, Any]], run_seeds: Mapping[str, Mapping[str, int]]) -> dict[str, Any]:
     """One document from the runs' results documents (`runs`: label -> results.json content).
 
-    Only methods every run has are aggregated (a run still going has fewer); `partial` lists the others.
+    A method is aggregated over the runs that have it (its stats' `n`); `partial` names the methods
+    some runs do not have yet (a run still going), and their `runs` list says which.
     """
     labels = list(runs)
     if not labels:
@@ -87,12 +88,13 @@ def aggregate(runs: Mapping[str, Mapping[str, Any]], run_seeds: Mapping[str, Map
     names: list[str] = []
     for label in labels:
         names += [n for n in runs[label]["methods"] if n not in names]
-    complete = [n for n in names if all(n in runs[label]["methods"] for label in labels)]
     methods: dict[str, Any] = {}
-    for name in complete:
-        entries = [runs[label]["methods"][name] for label in labels]
+    for name in names:
+        have = [label for label in labels if name in runs[label]["methods"]]
+        entries = [runs[label]["methods"][name] for label in have]
         mean, std = _matrix_stats([e["scores"] for e in entries])
         methods[name] = {
+            "runs": have,
             **{metric: stats([e[metric] for e in entries]) for metric in SUMMARY_METRICS},
             "final_scores": [stats([e["final_scores"][j] for e in entries]) for j in range(k)],
             "scores_mean": mean,
@@ -108,32 +110,37 @@ def aggregate(runs: Mapping[str, Mapping[str, Any]], run_seeds: Mapping[str, Map
         "evaluation": first.get("evaluation"),
         "runs": [{"label": label, **run_seeds[label]} for label in labels],
         "methods": methods,
-        "partial": [n for n in names if n not in complete],
-        "comparisons": comparisons(runs, labels, complete),
+        "partial": [n for n in names if len(methods[n]["runs"]) < len(labels)],
+        "comparisons": comparisons(runs, labels, names),
     }
 
 
 def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
                 methods: Sequence[str]) -> dict[str, Any]:
-    """Each replay method against finetune and oracle, on the final average (the issue's targets)."""
-    def finals(name: str) -> list[float | None]:
-        return [runs[label]["methods"][name]["final_average"] for label in labels]
+    """Each replay method against finetune and oracle on the final average (the quality targets),
+    over the runs that have all the methods compared."""
+    def finals(name: str, over: Sequence[str]) -> list[float | None]:
+        return [runs[label]["methods"][name]["final_average"] for label in over]
+
+    def having(*names: str) -> list[str]:
+        return [label for label in labels if all(n in runs[label]["methods"] for n in names)]
 
     out: dict[str, Any] = {}
     if "finetune" not in methods:
         return out
-    f = finals("finetune")
     for name in methods:
         if name in ("finetune", "oracle", "multitask"):
             continue
-        a = finals(name)
+        over = having(name, "finetune")
+        a, f = finals(name, over), finals("finetune", over)
         entry: dict[str, Any] = {
             "margin_over_finetune": stats([None if x is None or y is None else x - y for x, y in zip(a, f,
                                                                                                     strict=True)])}
-        if "oracle" in methods:
-            o = finals("oracle")
-            ma, mf, mo = (stats(v)["mean"] for v in (a, f, o))
+        over3 = having(name, "finetune", "oracle")
+        if over3:
+            ma, mf, mo = (stats(finals(n, over3))["mean"] for n in (name, "finetune", "oracle"))
             if None not in (ma, mf, mo):
+                entry["runs_with_oracle"] = len(over3)
                 entry["gap_closed"] = (ma - mf) / (mo - mf) if abs(mo - mf) > 1e-9 else None
                 entry["ratio_to_oracle"] = ma / mo if abs(mo) > 1e-9 else None
                 entry["oracle_above_finetune"] = mo > mf
@@ -182,16 +189,23 @@ def format_aggregate_table(doc: Mapping[str, Any]) -> str:
 
 
 def summary_entry(doc: Mapping[str, Any]) -> dict[str, Any]:
-    """One family's entry of summary.json: per method the per-run values of each metric."""
+    """One family's entry of summary.json: per method the per-run values of each metric, in the order of
+    `seeds` / `collect_seeds` (null where that run has not got the method yet)."""
     return {
         "seeds": [r["seed"] for r in doc["runs"]],
         "collect_seeds": [r["collect_seed"] for r in doc["runs"]],
         "tasks": [t.get("params") for t in doc["tasks"]],
         "profile": doc.get("profile"),
         "evaluation": doc.get("evaluation"),
-        "methods": {name: {metric: m[metric]["values"] for metric in SUMMARY_METRICS}
+        "methods": {name: {metric: _per_run(doc, m, metric) for metric in SUMMARY_METRICS}
                     for name, m in doc["methods"].items()},
     }
+
+
+def _per_run(doc: Mapping[str, Any], method: Mapping[str, Any], metric: str) -> list[float | None]:
+    """The method's values in the order of doc["runs"], None for a run that does not have the method yet."""
+    by_run = dict(zip(method["runs"], method[metric]["values"], strict=True))
+    return [by_run.get(r["label"]) for r in doc["runs"]]
 
 
 def merge_summary(summary: Mapping[str, Any] | None, family: str, entry: Mapping[str, Any]) -> dict[str, Any]:
