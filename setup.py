@@ -23,11 +23,11 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            "simulator = cugro_ros.nodes.simulator:main",
-            "collector = cugro_ros.nodes.collector:main",
-            "recorder = cugro_ros.nodes.recorder:main",
-            "learner = cugro_ros.nodes.learner:main",
-            "policy = cugro_ros.nodes.policy:main",
+            "simulator = cugro_ros.ros.nodes.simulator:main",
+            "collector = cugro_ros.ros.nodes.collector:main",
+            "recorder = cugro_ros.ros.nodes.recorder:main",
+            "learner = cugro_ros.ros.nodes.learner:main",
+            "policy = cugro_ros.ros.nodes.policy:main",
             "cugro = cugro_ros.cli:main",
         ],
     },

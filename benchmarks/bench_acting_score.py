@@ -29,10 +29,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from cugro_ros.core.cugro.policy import CuGROPolicy  # noqa: E402
-from cugro_ros.core.cugro.trainer import latest_checkpoint  # noqa: E402
 from cugro_ros.core.diffusion.samplers import SOLVERS  # noqa: E402
 from cugro_ros.core.evaluation.episodes import evaluate_checkpoint  # noqa: E402
 from cugro_ros.core.tasks import make_env  # noqa: E402
+from cugro_ros.runs.trainer import latest_checkpoint  # noqa: E402
 
 
 def percentile(xs: list[float], q: float) -> float:

@@ -25,7 +25,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cugro_ros.ros_env import isolate_ros_env  # noqa: E402
+from cugro_ros.ros.env import isolate_ros_env  # noqa: E402
 
 isolate_ros_env(keep_domain=False)  # before anything starts rclpy: loopback only, a domain of our own
 
@@ -34,10 +34,10 @@ import torch  # noqa: E402
 
 from cugro_ros.cli import main as cugro_main  # noqa: E402
 from cugro_ros.core.agents import ReplayBuffer, make_agent  # noqa: E402
-from cugro_ros.core.collect import load_dataset, load_profile  # noqa: E402
 from cugro_ros.core.data.mcap_io import dataset_file_name  # noqa: E402
 from cugro_ros.core.simulation import TaskSimulator  # noqa: E402
 from cugro_ros.core.tasks import reference_tasks  # noqa: E402
+from cugro_ros.runs.collect import load_dataset, load_profile  # noqa: E402
 
 
 def baseline_rates(spec, profile: str, seconds: float = 3.0) -> tuple[float, float, str]:

@@ -41,7 +41,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cugro_ros.ros_env import isolate_ros_env  # noqa: E402
+from cugro_ros.ros.env import isolate_ros_env  # noqa: E402
 
 isolate_ros_env(keep_domain=False)   # before rclpy: loopback discovery, a ROS domain of its own
 
@@ -52,9 +52,9 @@ def build_checkpoint(profile: Path, out: Path) -> Path:
 
     from cugro_ros.core.cugro.config import load_config, parse_override
     from cugro_ros.core.cugro.rollouts import scripted_dataset
-    from cugro_ros.core.cugro.trainer import ContinualTrainer
-    from cugro_ros.core.pipeline import load_profile
     from cugro_ros.core.tasks import reference_tasks
+    from cugro_ros.runs.pipeline_profile import load_profile
+    from cugro_ros.runs.trainer import ContinualTrainer
 
     torch.set_num_threads(1)
     learner = load_profile(profile).params("learner")
@@ -81,8 +81,8 @@ def run(checkpoint: Path, observations: np.ndarray, warmup: int, blocks: int) ->
     from std_msgs.msg import Float64, Float64MultiArray
 
     from cugro_ros.core.cugro.policy import CuGROPolicy
-    from cugro_ros.nodes import common
-    from cugro_ros.nodes.pipeline import child_env, executable_dir
+    from cugro_ros.ros import common
+    from cugro_ros.ros.node_processes import child_env, executable_dir
 
     torch.set_num_threads(1)
     local = CuGROPolicy.from_checkpoint(checkpoint)
@@ -163,8 +163,8 @@ def main() -> int:
     args = parser.parse_args()
 
     from cugro_ros.core.cugro.rollouts import scripted_dataset
-    from cugro_ros.core.cugro.trainer import latest_checkpoint
     from cugro_ros.core.tasks import reference_tasks
+    from cugro_ros.runs.trainer import latest_checkpoint
 
     tmp = tempfile.TemporaryDirectory(prefix="bench_policy_")
     if args.checkpoint:

@@ -4,7 +4,7 @@
     python benchmarks/bench_recorder.py --rates 10000 --duration 30
 
 Three processes, as in a real run: this one (orchestration only), the recorder node
-(`python -m cugro_ros.nodes.recorder`, its default parameters but the output directory) and a
+(`python -m cugro_ros.ros.nodes.recorder`, its default parameters but the output directory) and a
 load generator (this script with `--generate`) that publishes HalfCheetah-sized transitions
 (572 bytes of CDR) with the simulator's QoS, each with its sequence number, at a fixed rate
 paced every millisecond. After the stream the recorder gets SIGINT, finishes the file, and the
@@ -30,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cugro_ros.ros_env import isolate_ros_env  # noqa: E402
+from cugro_ros.ros.env import isolate_ros_env  # noqa: E402
 
 # Before anything imports rclpy. The orchestrator claims a fresh domain; the generator (this
 # script again) and the recorder inherit it.
@@ -48,7 +48,7 @@ def generate(rate: float, duration: float, index: int, depth: int) -> int:
 
     from cugro_ros.core.tasks import reference_tasks
     from cugro_ros.core.transition import TransitionLayout
-    from cugro_ros.nodes import common
+    from cugro_ros.ros import common
 
     rclpy.init()
     node = rclpy.create_node("load_generator")
@@ -102,7 +102,7 @@ def sink(queue_depth: int, timeout: float) -> int:
     from std_msgs.msg import Float64MultiArray
 
     from cugro_ros.core.transition import TransitionLayout
-    from cugro_ros.nodes import common
+    from cugro_ros.ros import common
 
     rclpy.init()
     node = rclpy.create_node("baseline_sink")
@@ -146,7 +146,7 @@ def run_rate(rate: float, duration: float, index: int, out_dir: Path, queue_dept
 
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     recorder = subprocess.Popen(
-        [sys.executable, "-m", "cugro_ros.nodes.recorder", "--ros-args", "-p", f"output_dir:={out_dir}",
+        [sys.executable, "-m", "cugro_ros.ros.nodes.recorder", "--ros-args", "-p", f"output_dir:={out_dir}",
          "-p", "file_pattern:=rate{index}.mcap", "-p", f"queue_depth:={queue_depth}"],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

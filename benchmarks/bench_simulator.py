@@ -26,7 +26,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cugro_ros.ros_env import isolate_ros_env  # noqa: E402
+from cugro_ros.ros.env import isolate_ros_env  # noqa: E402
 
 isolate_ros_env(keep_domain=False)  # before rclpy is imported: loopback only, a domain of our own
 
@@ -39,7 +39,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from cugro_ros.core.simulation import TaskSimulator  # noqa: E402
 from cugro_ros.core.tasks import make_env, reference_tasks  # noqa: E402
-from cugro_ros.nodes import common  # noqa: E402
+from cugro_ros.ros import common  # noqa: E402
 
 INSTALLED = ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros" / "simulator"
 
@@ -108,7 +108,7 @@ def rate_lockstep(family: str, act_dim: int, seconds: float, warmup: float) -> d
     if INSTALLED.exists():  # what `ros2 run cugro_ros simulator` runs
         command = f". {ROOT / 'install' / 'local_setup.bash'} && exec {INSTALLED}"
     else:
-        command = f"exec {sys.executable} -m cugro_ros.nodes.simulator"
+        command = f"exec {sys.executable} -m cugro_ros.ros.nodes.simulator"
     command += f" --ros-args -p family:={family} -p mode:=lockstep --log-level warn"
     env = dict(os.environ, PYTHONPATH=f"{ROOT}:{os.environ.get('PYTHONPATH', '')}")
     proc = subprocess.Popen(["bash", "-c", command], env=env, stdout=subprocess.DEVNULL)

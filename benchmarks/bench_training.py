@@ -50,10 +50,10 @@ from cugro_ros.core.cugro.datasets import find_task_datasets  # noqa: E402
 from cugro_ros.core.cugro.learner import PHASES  # noqa: E402
 from cugro_ros.core.cugro.loops import ProgressLog, peak_memory_mb  # noqa: E402
 from cugro_ros.core.cugro.rollouts import scripted_dataset  # noqa: E402
-from cugro_ros.core.cugro.trainer import ContinualTrainer  # noqa: E402
 from cugro_ros.core.diffusion.models import BehaviorModel  # noqa: E402
 from cugro_ros.core.precision import compute_precision, native_bf16, resolve_precision  # noqa: E402
 from cugro_ros.core.tasks import reference_tasks  # noqa: E402
+from cugro_ros.runs.trainer import ContinualTrainer  # noqa: E402
 
 
 def bare_train_rate(model, make_batch, batch_size: int, lr: float, steps: int, precision: str = "fp32") -> float:

@@ -1,6 +1,6 @@
 """cugro_ros: continual offline RL (CuGRO) as a ROS 2 node suite.
 
-`cugro_ros.core` is ROS-free (tasks, datasets, agents, diffusion, CuGRO); `cugro_ros.nodes`
+`cugro_ros.core` is ROS-free (tasks, datasets, agents, diffusion, CuGRO); `cugro_ros.ros.nodes`
 holds the thin rclpy nodes that translate between topics and the core.
 """
 

@@ -30,6 +30,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from cugro_ros.runs.topology import NODES  # the one node table, shared with `cugro pipeline`
 from launch import LaunchDescription
 
 PACKAGE = "cugro_ros"
@@ -48,15 +49,8 @@ def _nodes(context, *args, **kwargs):
     if not os.path.isfile(params):
         raise RuntimeError(f"pipeline profile {params} does not exist")
     common = {"package": PACKAGE, "output": "screen", "emulate_tty": True, "parameters": [params]}
-    return [
-        Node(executable="learner", name="learner", **common),
-        Node(executable="policy", name="policy", namespace="eval", remappings=[("checkpoint", "/checkpoint")],
-             **common),
-        Node(executable="simulator", name="simulator", namespace="eval", **common),
-        Node(executable="recorder", name="recorder", **common),
-        Node(executable="simulator", name="simulator", **common),
-        Node(executable="collector", name="collector", **common),
-    ]
+    return [Node(executable=n.executable, name=n.name, namespace=n.namespace or None,
+                 remappings=list(n.remaps), **common) for n in NODES]
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -12,6 +12,6 @@ set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 cd "$CUGRO_ROOT"
 # Discovery stays on loopback; `cugro pipeline` also claims a ROS_DOMAIN_ID of its own (an exported
-# one is kept) before it starts any node (cugro_ros.ros_env.isolate_ros_env).
+# one is kept) before it starts any node (cugro_ros.ros.env.isolate_ros_env).
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 exec python -m cugro_ros.cli pipeline --config config/pipeline_default.yaml "$@"

@@ -51,6 +51,6 @@ set +u
 . "$CUGRO_ROOT/install/local_setup.bash"
 set -u
 export PATH="$CUGRO_ROOT/install/cugro_ros/lib/cugro_ros:$PATH"
-# Nothing this project starts may multicast off the host (see cugro_ros/ros_env.py).
+# Nothing this project starts may multicast off the host (see cugro_ros/ros/env.py).
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 echo "[setup] ready: $(python -c 'import torch, mujoco, rclpy; print("torch", torch.__version__, "mujoco", mujoco.__version__, "rclpy ok")')"

@@ -11,7 +11,7 @@ import signal
 
 import pytest
 
-from cugro_ros.ros_env import isolate_ros_env
+from cugro_ros.ros.env import isolate_ros_env
 
 isolate_ros_env(keep_domain=False)
 os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -14,18 +14,9 @@ import subprocess
 import sys
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from helpers import ROOT, subprocess_env  # noqa: F401  (re-exported for the tests that import it from here)
+
 INSTALL_LIB = ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros"
-
-
-def subprocess_env() -> dict[str, str]:
-    """This session's ROS_DOMAIN_ID / discovery range (conftest), the install prefix on the ament index."""
-    env = dict(os.environ)
-    venv = pathlib.Path(sys.executable).resolve().parents[1]
-    env["AMENT_PREFIX_PATH"] = f"{ROOT / 'install' / 'cugro_ros'}:{venv}"
-    env["PYTHONUNBUFFERED"] = "1"
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
 
 
 class NodeProcess:
@@ -83,3 +74,75 @@ class NodeProcess:
         out = self.output()
         assert code == 0, f"{self.name} exited with {code}:\n{out[-3000:]}"
         assert "Traceback" not in out, f"{self.name} printed a traceback:\n{out[-3000:]}"
+
+
+def launch_file_nodes(launch_file: pathlib.Path, **arguments: str) -> list[dict]:
+    """The keyword arguments of every `launch_ros.actions.Node` the launch file starts, with `arguments`
+    as its launch arguments (`ros2 launch ... profile:=test`). launch and launch_ros cannot be installed
+    here, so their few names the file uses are stood in for: the file itself runs, unchanged."""
+    import importlib.util
+    import types
+
+    class Node:
+        def __init__(self, **kwargs):
+            self.kwargs = kwargs
+
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+
+    class DeclareLaunchArgument:
+        def __init__(self, name, default_value="", description=""):
+            self.name, self.default_value = name, default_value
+
+    class OpaqueFunction:
+        def __init__(self, function):
+            self.function = function
+
+    class LaunchDescription:
+        def __init__(self, entities):
+            self.entities = entities
+
+    fakes = {"launch": types.ModuleType("launch"), "launch.actions": types.ModuleType("launch.actions"),
+             "launch.substitutions": types.ModuleType("launch.substitutions"),
+             "launch_ros": types.ModuleType("launch_ros"), "launch_ros.actions": types.ModuleType("launch_ros.actions")}
+    fakes["launch"].LaunchDescription = LaunchDescription
+    fakes["launch.actions"].DeclareLaunchArgument = DeclareLaunchArgument
+    fakes["launch.actions"].OpaqueFunction = OpaqueFunction
+    fakes["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
+    fakes["launch_ros.actions"].Node = Node
+    saved = {name: sys.modules.get(name) for name in fakes}
+    sys.modules.update(fakes)
+    try:
+        spec = importlib.util.spec_from_file_location("continual_launch", launch_file)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        description = module.generate_launch_description()
+        context = {e.name: e.default_value for e in description.entities if isinstance(e, DeclareLaunchArgument)}
+        context.update(arguments)
+        nodes = []
+        for entity in description.entities:
+            if isinstance(entity, OpaqueFunction):
+                nodes += [n.kwargs for n in entity.function(context)]
+        return nodes
+    finally:
+        for name, module in saved.items():
+            if module is None:
+                sys.modules.pop(name, None)
+            else:
+                sys.modules[name] = module
+
+
+def ros_args_of_launch_node(kwargs: dict) -> list[str]:
+    """The command-line equivalent of a launch Node: name, namespace, remappings, parameter files."""
+    args = ["-r", f"__node:={kwargs['name']}"]
+    if kwargs.get("namespace"):
+        args += ["-r", f"__ns:=/{kwargs['namespace']}"]
+    for src, dst in kwargs.get("remappings") or ():
+        args += ["-r", f"{src}:={dst}"]
+    for params in kwargs.get("parameters") or ():
+        args += ["--params-file", str(params)]
+    return args

@@ -1,6 +1,6 @@
 """A checkpoint's manifest cannot name files outside its directory (issue 11, item 5).
 
-The directory of a checkpoint announcement is confined to the roots (nodes/paths.py), but its
+The directory of a checkpoint announcement is confined to the roots (runs/paths.py), but its
 manifest.json names the weight files: `../../outside/behavior.pt`, an absolute path or a symlinked
 weight file would make every loader open a file elsewhere. Each hostile copy of a real checkpoint is
 refused by the loaders (read_manifest, read_weights, read_arrays, CuGROPolicy.from_checkpoint) and by
@@ -23,9 +23,9 @@ from cugro_ros.core.cugro.checkpoint import CheckpointError
 from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.policy import CuGROPolicy
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.tasks import reference_tasks
-from cugro_ros.nodes import paths
+from cugro_ros.runs import paths
+from cugro_ros.runs.trainer import ContinualTrainer
 
 TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
 

@@ -1,4 +1,4 @@
-"""In-process collection (core/collect.py, `cugro collect`): the dataset is the agent's real stream."""
+"""In-process collection (runs/collect.py, `cugro collect`): the dataset is the agent's real stream."""
 
 import json
 
@@ -7,7 +7,10 @@ import pytest
 import torch
 
 from cugro_ros.cli import main as cugro_main
-from cugro_ros.core.collect import (
+from cugro_ros.core.data import DatasetError
+from cugro_ros.core.simulation import TaskSimulator
+from cugro_ros.core.tasks import TaskSpec, reference_tasks
+from cugro_ros.runs.collect import (
     CollectConfig,
     ConfigError,
     collect_task,
@@ -18,9 +21,6 @@ from cugro_ros.core.collect import (
     save_dataset,
     task_seed,
 )
-from cugro_ros.core.data import DatasetError
-from cugro_ros.core.simulation import TaskSimulator
-from cugro_ros.core.tasks import TaskSpec, reference_tasks
 
 torch.set_num_threads(1)
 
@@ -101,7 +101,7 @@ def test_profiles(tmp_path):
     bad.write_text("steps: ten\n")
     with pytest.raises(ConfigError, match="'steps' must be an integer"):
         load_profile(bad)
-    with pytest.raises(ConfigError, match="no collection profile 'nope'.*known: .*cpu"):
+    with pytest.raises(ConfigError, match="unknown collection profile 'nope'.*known: .*cpu"):
         load_profile("nope")
 
 

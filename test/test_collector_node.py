@@ -10,11 +10,11 @@ import pathlib
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers import spin_until
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -22,12 +22,12 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
 from cugro_ros.cli import main as cugro_main
-from cugro_ros.core.collect import collect_task, load_dataset, load_profile
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
 from cugro_ros.core.transition import TransitionLayout
-from cugro_ros.nodes import common
-from cugro_ros.nodes.collector import CollectorNode
-from cugro_ros.nodes.simulator import SimulatorNode
+from cugro_ros.ros import common
+from cugro_ros.ros.nodes.collector import CollectorNode
+from cugro_ros.ros.nodes.simulator import SimulatorNode
+from cugro_ros.runs.collect import collect_task, load_dataset, load_profile
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 INSTALL_LIB = ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros"
@@ -60,14 +60,6 @@ class Listener(Node):
                 self.diagnostics.append({kv.key: kv.value for kv in status.values} | {"_message": status.message})
 
 
-def _spin_until(executor, condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        executor.spin_once(timeout_sec=0.01)
-
-
 def _collector(context, **params) -> CollectorNode:
     defaults = {"profile": "test", "steps_per_task": STEPS, "warmup_steps": WARMUP, "seed": SEED,
                 "log_period_s": 60.0}
@@ -85,12 +77,12 @@ def test_collector_learns_the_simulator_stream_and_matches_in_process(rclpy_cont
     for node in (sim, collector, listener):
         executor.add_node(node)
     try:
-        _spin_until(executor, lambda: collector.finished, 30.0, "the collector to finish both tasks")
-        _spin_until(executor, lambda: len(listener.done) == 2, 5.0, "two ~/done reports")
+        spin_until(executor, lambda: collector.finished, "the collector to finish both tasks", 30.0)
+        spin_until(executor, lambda: len(listener.done) == 2, "two ~/done reports", 5.0)
         # A report from between the two tasks may also say "done": wait for the one after both.
-        _spin_until(executor, lambda: any(d["state"] == "done" and d["tasks_done"] == "2"
-                                          for d in listener.diagnostics), 5.0,
-                    "a diagnostics report of the finished collector")
+        spin_until(executor, lambda: any(d["state"] == "done" and d["tasks_done"] == "2"
+                                          for d in listener.diagnostics),
+                   "a diagnostics report of the finished collector", 5.0)
     finally:
         executor.shutdown()
         for node in (sim, collector, listener):
@@ -156,18 +148,18 @@ def test_bad_input_is_counted_and_the_node_keeps_acting(against_fake):
     collector, fake, executor = against_fake
     spec = reference_tasks("halfcheetah_vel", 1, horizon=HORIZON)[0]
     fake.task_pub.publish(String(data='{"family": "nope", "index": 0}'))
-    _spin_until(executor, lambda: collector._counts["bad_tasks"] == 1, 5.0, "the bad task to be counted")
+    spin_until(executor, lambda: collector._counts["bad_tasks"] == 1, "the bad task to be counted", 5.0)
     fake.task_pub.publish(common.task_msg(spec))
-    _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
-    _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
-                and fake.tr_pub.get_subscription_count() > 0, 5.0, "subscriptions")
+    spin_until(executor, lambda: collector.state == collector.COLLECTING, "the task to start", 5.0)
+    spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
+               and fake.tr_pub.get_subscription_count() > 0, "subscriptions", 5.0)
     fake.obs_pub.publish(common.array_msg(np.zeros(3)))  # HalfCheetah observations have 17 values
-    _spin_until(executor, lambda: collector._counts["bad_observations"] == 1, 5.0, "the bad observation")
+    spin_until(executor, lambda: collector._counts["bad_observations"] == 1, "the bad observation", 5.0)
     fake.tr_pub.publish(common.array_msg(np.zeros(40), [("seq", 1, 0)]))  # wrong layout labels
-    _spin_until(executor, lambda: collector._counts["bad_transitions"] == 1, 5.0, "the bad transition")
+    spin_until(executor, lambda: collector._counts["bad_transitions"] == 1, "the bad transition", 5.0)
     assert fake.actions == []
     fake.obs_pub.publish(common.array_msg(np.zeros(17)))
-    _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "an action")
+    spin_until(executor, lambda: len(fake.actions) == 1, "an action", 5.0)
     assert fake.actions[0].shape == (6,) and np.all(np.abs(fake.actions[0]) <= 1.0)
     # A second observation before the transition of the first action is held, not answered.
     fake.obs_pub.publish(common.array_msg(np.ones(17)))
@@ -177,7 +169,7 @@ def test_bad_input_is_counted_and_the_node_keeps_acting(against_fake):
     vector = layout.pack(seq=0, episode=0, step=0, obs=np.zeros(17), action=fake.actions[0], reward=1.0,
                          next_obs=np.ones(17), terminated=False, truncated=False)
     fake.tr_pub.publish(common.transition_msg(layout, vector))
-    _spin_until(executor, lambda: len(fake.actions) == 2, 5.0, "the held observation to be answered")
+    spin_until(executor, lambda: len(fake.actions) == 2, "the held observation to be answered", 5.0)
     assert collector.task_run.loop.steps == 1 and collector.task_run.foreign == 0
 
 
@@ -195,30 +187,30 @@ def test_hostile_numbers_are_refused_and_a_restarted_task_does_not_stall(against
         return common.transition_msg(layout, layout.pack(**fields))
 
     fake.task_pub.publish(common.task_msg(spec))
-    _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
-    _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
-                and fake.tr_pub.get_subscription_count() > 0 and fake.count_subscribers("action") > 0,
-                5.0, "subscriptions")
+    spin_until(executor, lambda: collector.state == collector.COLLECTING, "the task to start", 5.0)
+    spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
+               and fake.tr_pub.get_subscription_count() > 0 and fake.count_subscribers("action") > 0,
+               "subscriptions", 5.0)
     for hostile in (np.full(17, 3.5e38), np.full(17, -1e300), np.full(17, np.nan)):
         fake.obs_pub.publish(common.array_msg(hostile))
-    _spin_until(executor, lambda: collector._counts["bad_observations"] == 3, 5.0, "the hostile observations")
+    spin_until(executor, lambda: collector._counts["bad_observations"] == 3, "the hostile observations", 5.0)
     assert fake.actions == []
     fake.obs_pub.publish(common.array_msg(np.zeros(17)))
-    _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "an action")
+    spin_until(executor, lambda: len(fake.actions) == 1, "an action", 5.0)
     fake.obs_pub.publish(common.array_msg(np.ones(17)))         # the next observation, held until the transition
     for bad in ({"seq": float("nan")}, {"reward": float("nan")}, {"obs": np.full(17, 3.5e38)},
                 {"terminated": 0.5}):
         fake.tr_pub.publish(transition(fake.actions[0], **bad))
-    _spin_until(executor, lambda: collector._counts["bad_transitions"] == 4, 5.0, "the hostile transitions")
+    spin_until(executor, lambda: collector._counts["bad_transitions"] == 4, "the hostile transitions", 5.0)
     # The first bad answer freed the loop: the held observation was answered, nothing was learned.
-    _spin_until(executor, lambda: len(fake.actions) == 2, 5.0, "the held observation answered")
+    spin_until(executor, lambda: len(fake.actions) == 2, "the held observation answered", 5.0)
     assert collector.task_run.loop.steps == 0 and all(np.all(np.isfinite(a)) for a in fake.actions)
     # The simulator restarts the task (same spec again) before answering: its in-flight action was
     # dropped, so the restart's first observation must be answered, not held.
     fake.task_pub.publish(common.task_msg(spec))
-    _spin_until(executor, lambda: collector._counts["task_restarts"] == 1, 5.0, "the restart")
+    spin_until(executor, lambda: collector._counts["task_restarts"] == 1, "the restart", 5.0)
     fake.obs_pub.publish(common.array_msg(np.zeros(17)))
-    _spin_until(executor, lambda: len(fake.actions) == 3, 5.0, "the restart's first observation answered")
+    spin_until(executor, lambda: len(fake.actions) == 3, "the restart's first observation answered", 5.0)
 
 
 def test_an_action_waits_until_the_action_topic_is_matched(rclpy_context):
@@ -229,12 +221,12 @@ def test_an_action_waits_until_the_action_topic_is_matched(rclpy_context):
     executor.add_node(fake)
     try:
         fake.task_pub.publish(common.task_msg(reference_tasks("halfcheetah_vel", 1)[0]))
-        _spin_until(executor, lambda: collector.state == collector.COLLECTING, 5.0, "the task to start")
-        _spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0, 5.0, "the observation reader")
+        spin_until(executor, lambda: collector.state == collector.COLLECTING, "the task to start", 5.0)
+        spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0, "the observation reader", 5.0)
         fake.obs_pub.publish(common.array_msg(np.zeros(17)))
-        _spin_until(executor, lambda: collector._unsent_action is not None, 5.0, "the action to be held")
+        spin_until(executor, lambda: collector._unsent_action is not None, "the action to be held", 5.0)
         fake.listen()  # the simulator's action subscription appears late
-        _spin_until(executor, lambda: len(fake.actions) == 1, 5.0, "the held action to be sent once matched")
+        spin_until(executor, lambda: len(fake.actions) == 1, "the held action to be sent once matched", 5.0)
         np.testing.assert_array_equal(fake.actions[0], collector.task_run.awaiting)
     finally:
         executor.shutdown()
@@ -248,7 +240,7 @@ def test_parameters_are_validated(rclpy_context):
         refused = collector.set_parameters([Parameter("agent", value="ppo")])[0]
         assert not refused.successful and "agent" in refused.reason
         refused = collector.set_parameters([Parameter("profile", value="nope")])[0]
-        assert not refused.successful and "no collection profile 'nope'" in refused.reason
+        assert not refused.successful and "unknown collection profile 'nope'" in refused.reason
         assert collector.set_parameters([Parameter("steps_per_task", value=77)])[0].successful
         assert collector._config.steps == 77 and collector._config.name == "test"
     finally:

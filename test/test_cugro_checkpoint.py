@@ -13,8 +13,8 @@ from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.learner import CuGROLearner
 from cugro_ros.core.cugro.policy import CuGROPolicy, UnknownTaskError
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer, completed_checkpoints, config_differences, latest_checkpoint
 from cugro_ros.core.tasks import reference_tasks
+from cugro_ros.runs.trainer import ContinualTrainer, completed_checkpoints, config_differences, latest_checkpoint
 
 torch.set_num_threads(1)
 

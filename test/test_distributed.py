@@ -32,12 +32,12 @@ from cugro_ros.core.cugro.distributed import (
 from cugro_ros.core.cugro.learner import CuGROLearner
 from cugro_ros.core.cugro.loops import IndexSampler
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.data import write_dataset
 from cugro_ros.core.diffusion.models import BehaviorModel
 from cugro_ros.core.diffusion.samplers import sample
 from cugro_ros.core.diffusion.schedule import VPSchedule
 from cugro_ros.core.tasks import reference_tasks
+from cugro_ros.runs.trainer import ContinualTrainer
 
 torch.set_num_threads(1)
 

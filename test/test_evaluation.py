@@ -9,12 +9,12 @@ import torch
 from cugro_ros.cli import main as cugro_main
 from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.data import write_dataset
 from cugro_ros.core.evaluation import continual_metrics, evaluate_checkpoint, normalized_score, run_episodes
-from cugro_ros.core.evaluation.continual import MethodEvaluator
 from cugro_ros.core.evaluation.report import format_table, method_result, plot_results, results_document
 from cugro_ros.core.tasks import make_env, reference_tasks
+from cugro_ros.runs.method_evaluation import MethodEvaluator
+from cugro_ros.runs.trainer import ContinualTrainer
 
 torch.set_num_threads(1)
 

@@ -17,6 +17,7 @@ import time
 import numpy as np
 import pytest
 import torch
+from helpers import spin_until, subprocess_env
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -27,12 +28,12 @@ from std_srvs.srv import Trigger
 from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.learner import dataset_fingerprint
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.data import read_dataset, write_dataset
 from cugro_ros.core.tasks import reference_tasks
-from cugro_ros.nodes import common
-from cugro_ros.nodes.learner import LearnerNode
-from cugro_ros.nodes.paths import PathRefused, finished_dataset
+from cugro_ros.ros import common
+from cugro_ros.ros.nodes.learner import LearnerNode
+from cugro_ros.runs.paths import PathRefused, finished_dataset
+from cugro_ros.runs.trainer import ContinualTrainer
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 INSTALL = ROOT / "install"
@@ -100,13 +101,6 @@ class Probe(Node):
         self.dataset_pub.publish(common.json_msg({"path": str(path), "datasets": [str(p) for p in listed]}))
 
 
-def _spin_until(executor, condition, what: str, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out after {timeout} s waiting for {what}"
-        executor.spin_once(timeout_sec=0.01)
-
-
 @pytest.fixture
 def nodes(rclpy_context):
     made: list[Node] = []
@@ -132,7 +126,7 @@ def test_each_new_task_is_learned_once_in_order_and_announced(nodes, data_root, 
     probe = make(Probe)
     d0, d1, d2 = (data_root / f"task{k}.mcap" for k in range(3))
     probe.announce(d0, [d0])
-    _spin_until(executor, lambda: len(probe.checkpoints) == 1, "the checkpoint of task 0", 60)
+    spin_until(executor, lambda: len(probe.checkpoints) == 1, "the checkpoint of task 0", 60)
     first = tmp_path / "ckpt" / "task_00" / "manifest.json"
     mtime = first.stat().st_mtime_ns
     probe.announce(d1, [d0, d1])                      # the recorder lists every file so far: d0 is not relearned
@@ -141,7 +135,7 @@ def test_each_new_task_is_learned_once_in_order_and_announced(nodes, data_root, 
     probe.learn_pub.publish(String(data=json.dumps({"paths": [str(data_root / ".." / "x.mcap")]})))
     probe.learn_pub.publish(String(data="/etc/hostname"))
     probe.learn_pub.publish(String(data=json.dumps({"paths": [str(d2)]})))
-    _spin_until(executor, lambda: len(probe.checkpoints) == 3, "the checkpoints of tasks 1 and 2", 60)
+    spin_until(executor, lambda: len(probe.checkpoints) == 3, "the checkpoints of tasks 1 and 2", 60)
     assert [c["position"] for c in probe.checkpoints] == [0, 1, 2]
     assert [c["path"] for c in probe.checkpoints] == [str(tmp_path / "ckpt" / f"task_{k:02d}") for k in range(3)]
     assert [c["task_spec"]["index"] for c in probe.checkpoints] == [0, 1, 2]
@@ -164,11 +158,11 @@ def test_turning_learn_announced_on_learns_what_was_announced_meanwhile(nodes, d
     probe = make(Probe)
     d0, d1 = data_root / "task0.mcap", data_root / "task1.mcap"
     probe.announce(d1, [d0, d1])
-    _spin_until(executor, lambda: learner._last_announcement is not None, "the announcement to arrive")
+    spin_until(executor, lambda: learner._last_announcement is not None, "the announcement to arrive")
     executor.spin_once(timeout_sec=0.2)
     assert probe.checkpoints == [] and learner.counts["learned"] == 0
     assert learner.set_parameters([Parameter("learn_announced", value=True)])[0].successful
-    _spin_until(executor, lambda: len(probe.checkpoints) == 2, "both announced tasks learned", 60)
+    spin_until(executor, lambda: len(probe.checkpoints) == 2, "both announced tasks learned", 60)
     assert [c["position"] for c in probe.checkpoints] == [0, 1]
 
 
@@ -180,9 +174,9 @@ def test_training_runs_off_the_executor_reports_progress_and_can_be_cancelled(no
                    dataset_roots=[str(data_root)], progress_period_s=0.2)
     probe = make(Probe)
     probe.announce(data_root / "task0.mcap")
-    _spin_until(executor, lambda: len(probe.checkpoints) == 1, "the checkpoint of task 0", 60)
+    spin_until(executor, lambda: len(probe.checkpoints) == 1, "the checkpoint of task 0", 60)
     probe.announce(data_root / "task1_big.mcap")
-    _spin_until(executor, lambda: probe.progress and probe.progress[-1][1].get("phase") == "behavior"
+    spin_until(executor, lambda: probe.progress and probe.progress[-1][1].get("phase") == "behavior"
                 and probe.progress[-1][1].get("step", 0) > 0, "the behavior phase of task 1", 60)
     # While torch trains in the worker, the executor answers a service call at once and progress flows.
     start = time.monotonic()
@@ -191,10 +185,10 @@ def test_training_runs_off_the_executor_reports_progress_and_can_be_cancelled(no
     for _ in range(5):
         t0 = time.monotonic()
         future = probe.get_params.call_async(GetParameters.Request(names=["method"]))
-        _spin_until(executor, future.done, "get_parameters", 5)
+        spin_until(executor, future.done, "get_parameters", 5)
         latencies.append(time.monotonic() - t0)
         assert future.result().values[0].string_value == "cugro"
-    _spin_until(executor, lambda: time.monotonic() - start > 1.5, "1.5 s of training")
+    spin_until(executor, lambda: time.monotonic() - start > 1.5, "1.5 s of training")
     window = [p for t, p in probe.progress[seen:] if p.get("state") == "learning"]
     assert len(window) >= 1.5, f"{len(window)} progress messages in 1.5 s"
     assert max(latencies) < 0.5, f"service latency during training {latencies}"
@@ -204,16 +198,16 @@ def test_training_runs_off_the_executor_reports_progress_and_can_be_cancelled(no
     assert last["phase"] == "behavior" and last["total"] > last["step"] > 0 and last["loss"] is not None
     assert last["eta_s"] is not None and last["task_spec"]["index"] == 1
     future = probe.cancel.call_async(Trigger.Request())
-    _spin_until(executor, future.done, "the cancel service")
+    spin_until(executor, future.done, "the cancel service")
     assert future.result().success
-    _spin_until(executor, lambda: learner.counts["cancelled"] == 1 and learner.job is None, "the cancellation", 20)
+    spin_until(executor, lambda: learner.counts["cancelled"] == 1 and learner.job is None, "the cancellation", 20)
     executor.spin_once(timeout_sec=0.2)
     assert [c["position"] for c in probe.checkpoints] == [0], "a cancelled task must not be announced"
     assert not (tmp_path / "ckpt" / "task_01").exists()
     partial = json.loads((tmp_path / "ckpt" / "task_01.partial" / "manifest.json").read_text())
     assert partial["progress"]["phases_done"] == ["replay", "state"]     # kept: a new request resumes it
     future = probe.cancel.call_async(Trigger.Request())
-    _spin_until(executor, future.done, "the cancel service")
+    spin_until(executor, future.done, "the cancel service")
     assert not future.result().success                                 # nothing to cancel now
 
 
@@ -242,18 +236,11 @@ def test_parameters_are_refused_at_set_time_with_the_reason(nodes, data_root, tm
     assert learner.get_parameter("checkpoint_dir").value == str(other) and len(learner.learned) == 1
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    venv = pathlib.Path(sys.executable).resolve().parents[1]
-    env["AMENT_PREFIX_PATH"] = f"{INSTALL / 'cugro_ros'}:{venv}"
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def _start_learner(args: list[str], log: pathlib.Path) -> subprocess.Popen:
     exe = INSTALL / "cugro_ros" / "lib" / "cugro_ros" / "learner"
     command = f". {INSTALL / 'local_setup.bash'} && exec {exe} --ros-args " + " ".join(args)
-    return subprocess.Popen(["bash", "-c", command], env=_env(), stdout=open(log, "w"), stderr=subprocess.STDOUT)
+    return subprocess.Popen(["bash", "-c", command], env=subprocess_env(), stdout=open(log, "w"),
+                            stderr=subprocess.STDOUT)
 
 
 def _gone(pid: int) -> bool:
@@ -279,13 +266,13 @@ def test_a_killed_learner_resumes_from_its_last_checkpoint(rclpy_context, data_r
     procs = [_start_learner(args, tmp_path / "learner1.log")]
     try:
         probe.announce(data_root / "task0.mcap")
-        _spin_until(executor, lambda: len(probe.checkpoints) == 1, "the checkpoint of task 0", 90)
+        spin_until(executor, lambda: len(probe.checkpoints) == 1, "the checkpoint of task 0", 90)
         mtime = (ckpt / "task_00" / "manifest.json").stat().st_mtime_ns
         # The worker serves every task: its pid now, so that the kill below follows the progress at once
         # (waiting for diagnostics after it let the phase finish first on a fast CI machine).
         worker = int(_diagnostic_values(probe, executor)["worker_pid"])
         probe.announce(data_root / "task1_big.mcap", [data_root / "task0.mcap", data_root / "task1_big.mcap"])
-        _spin_until(executor, lambda: probe.progress and probe.progress[-1][1].get("phase") == "behavior"
+        spin_until(executor, lambda: probe.progress and probe.progress[-1][1].get("phase") == "behavior"
                     and probe.progress[-1][1].get("step", 0) > 0, "task 1's behavior phase", 60)
         procs[0].send_signal(signal.SIGKILL)                 # bash exec'd the learner: this is the node itself
         procs[0].wait(10)
@@ -299,7 +286,7 @@ def test_a_killed_learner_resumes_from_its_last_checkpoint(rclpy_context, data_r
         probe = Probe(rclpy_context)
         executor.add_node(probe)
         procs.append(_start_learner(args, tmp_path / "learner2.log"))
-        _spin_until(executor, lambda: any(c["position"] == 1 for c in probe.checkpoints), "task 1 after the restart",
+        spin_until(executor, lambda: any(c["position"] == 1 for c in probe.checkpoints), "task 1 after the restart",
                     90)
     finally:
         executor.shutdown()
@@ -326,7 +313,7 @@ def _diagnostic_values(probe: Node, executor, timeout: float = 10.0) -> dict[str
     sub = probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got.extend(
         {kv.key: kv.value for kv in s.values} for s in m.status if s.hardware_id == "learner"), 10)
     try:
-        _spin_until(executor, lambda: bool(got), "learner diagnostics", timeout)
+        spin_until(executor, lambda: bool(got), "learner diagnostics", timeout)
     finally:
         probe.destroy_subscription(sub)
     return got[-1]
@@ -339,10 +326,10 @@ def test_stream_mode_learns_what_cugro_replay_publishes(nodes, data_root, tmp_pa
     probe = make(Probe)
     files = [str(data_root / "task0.mcap"), str(data_root / "task2.mcap")]
     replay = subprocess.Popen([sys.executable, "-m", "cugro_ros.cli", "replay", "--fast", "--linger", "0.5", *files],
-                              env=_env() | {"PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True)
+                              env=subprocess_env(PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
     try:
-        _spin_until(executor, lambda: len(probe.checkpoints) == 2, "two tasks learned from the replayed stream", 180)
+        spin_until(executor, lambda: len(probe.checkpoints) == 2, "two tasks learned from the replayed stream", 180)
     finally:
         out = replay.communicate(timeout=30)[0]
     assert replay.returncode == 0, out

@@ -47,7 +47,7 @@ def test_cdr_matches_rclpy_serialization(dims):
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Float64MultiArray
 
-    from cugro_ros.nodes.common import transition_msg
+    from cugro_ros.ros.common import transition_msg
 
     layout = TransitionLayout(*dims)
     c = cdr.transition_cdr(layout)

@@ -128,3 +128,30 @@ def test_cli_export_npz(tmp_path: Path):
         for name in ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "step"):
             np.testing.assert_array_equal(getattr(a, name), b[name])
         assert TaskSpec.from_json(str(b["spec"])) == SPEC and float(b["behavior_return"]) == 7.0
+    # the learner reads the export as it reads the .mcap: same arrays, spec and returns
+    from cugro_ros.core.cugro.datasets import load_task_dataset
+
+    c = load_task_dataset(tmp_path / "f.npz")
+    for name in ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "step"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(c, name))
+    assert c.spec == SPEC and (c.behavior_return, c.random_return) == (7.0, -1.0)
+
+
+def test_a_bad_npz_dataset_is_named_with_its_problem(tmp_path: Path):
+    from cugro_ros.core.cugro.datasets import load_task_dataset
+    from cugro_ros.core.data.npz import ARRAYS
+
+    (tmp_path / "junk.npz").write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(DatasetError, match=r"junk\.npz: not a readable \.npz dataset"):
+        load_task_dataset(tmp_path / "junk.npz")
+    np.savez(tmp_path / "partial.npz", obs=np.zeros((2, 3)))
+    with pytest.raises(DatasetError, match=r"partial\.npz: not a dataset \.npz: no actions"):
+        load_task_dataset(tmp_path / "partial.npz")
+    good = {k: np.zeros((4, 3)) if k in ("obs", "next_obs", "actions") else np.zeros(4) for k in ARRAYS}
+    np.savez(tmp_path / "pickled.npz", **good, spec=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(DatasetError, match=r"pickled\.npz: not a readable \.npz dataset"):
+        load_task_dataset(tmp_path / "pickled.npz")
+    good["rewards"] = np.array([0.0, np.nan, 0.0, 0.0])
+    np.savez(tmp_path / "nan.npz", **good, spec=np.array(SPEC.to_json()))
+    with pytest.raises(DatasetError, match=r"nan\.npz: field 'rewards' is not finite in row 1"):
+        load_task_dataset(tmp_path / "nan.npz")

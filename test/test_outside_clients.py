@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
-from node_process import ROOT, NodeProcess
+from node_process import ROOT, NodeProcess, launch_file_nodes, ros_args_of_launch_node
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -21,8 +21,9 @@ from std_msgs.msg import Float64MultiArray, String
 
 from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.tasks import reference_tasks
+from cugro_ros.runs.topology import NODES
+from cugro_ros.runs.trainer import ContinualTrainer
 
 TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
 DEFAULT_QOS = 10   # what rclpy gives `create_publisher(T, topic, 10)`: RELIABLE, VOLATILE, KEEP_LAST 10
@@ -213,15 +214,15 @@ def test_the_policy_reports_an_observation_that_waits_and_answers_it_when_a_chec
 
 
 def _launch_like(cwd: Path, params: Path) -> dict[str, NodeProcess]:
-    """What launch/continual.launch.py starts, each node with the profile's parameter file, in one cwd."""
-    nodes = {"learner": ("learner", ["-r", "__node:=learner"]),
-             "eval_policy": ("policy", ["-r", "__node:=policy", "-r", "__ns:=/eval", "-r", "checkpoint:=/checkpoint"]),
-             "eval_simulator": ("simulator", ["-r", "__node:=simulator", "-r", "__ns:=/eval"]),
-             "recorder": ("recorder", ["-r", "__node:=recorder"]),
-             "simulator": ("simulator", ["-r", "__node:=simulator"]),
-             "collector": ("collector", ["-r", "__node:=collector"])}
-    return {key: NodeProcess(exe, *remaps, "--params-file", str(params), cwd=cwd, log=cwd / f"{key}.log")
-            for key, (exe, remaps) in nodes.items()}
+    """What launch/continual.launch.py starts (the file itself, run with stand-ins for launch), each node
+    with the profile's parameter file, in one cwd."""
+    nodes = launch_file_nodes(ROOT / "launch" / "continual.launch.py", params_file=str(params))
+    assert [n["executable"] for n in nodes] == [n.executable for n in NODES]
+    out = {}
+    for n in nodes:
+        key = f"{n.get('namespace') or ''}_{n['name']}".lstrip("_")
+        out[key] = NodeProcess(n["executable"], *ros_args_of_launch_node(n), cwd=cwd, log=cwd / f"{key}.log")
+    return out
 
 
 def test_the_launch_files_nodes_learn_every_task_from_the_profiles_relative_paths(rclpy_context, processes, tmp_path):

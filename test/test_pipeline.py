@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import pathlib
 import signal
 import subprocess
@@ -17,10 +16,11 @@ import time
 
 import numpy as np
 import pytest
+from helpers import subprocess_env
 
 from cugro_ros.core.cugro.learner import dataset_fingerprint
 from cugro_ros.core.data import read_dataset
-from cugro_ros.core.pipeline import load_profile
+from cugro_ros.runs.pipeline_profile import load_profile
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PROFILE = ROOT / "config" / "pipeline_test.yaml"
@@ -28,12 +28,12 @@ pytestmark = pytest.mark.skipif(not (ROOT / "install" / "cugro_ros" / "lib" / "c
                                 reason="run scripts/setup.sh (colcon build) first")
 
 
+def _env() -> dict[str, str]:
+    return subprocess_env(PYTHONPATH=str(ROOT))   # the domain id comes from conftest
+
+
 def _command(out: pathlib.Path) -> list[str]:
     return [sys.executable, "-m", "cugro_ros.cli", "pipeline", "--config", str(PROFILE), "--out", str(out)]
-
-
-def _env() -> dict[str, str]:
-    return dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")   # the domain id comes from conftest
 
 
 def _processes_mentioning(text: str) -> list[str]:
@@ -125,7 +125,7 @@ def test_closed_loop_scores_agree_with_in_process_evaluation(pipeline_run, tmp_p
             noise = math.sqrt((topics.var(ddof=1) + local.var(ddof=1)) / episodes)
             assert abs(topics.mean() - local.mean()) <= 4 * noise + 1e-6, (i, k, topics, local)
             # The node reseeds at each task message and acts on one observation at a time: replay that.
-            policy.reseed(policy_seed + 7919 * k)
+            policy.reseed(policy_seed, k)
             sim = TaskSimulator(policy.tasks[k], seed=seed)
             replayed = []
             while len(replayed) < episodes:
@@ -163,3 +163,39 @@ def test_ctrl_c_stops_every_node_and_keeps_the_finished_files(tmp_path):
     assert not _processes_mentioning(str(out)), "nodes left running after Ctrl-C"
     for log in (out / "logs").glob("*.log"):
         assert "Traceback" not in log.read_text(), log
+
+
+def test_the_launch_file_and_the_coordinator_start_the_same_nodes_from_the_one_table(tmp_path):
+    sys.path.insert(0, str(pathlib.Path(__file__).parent))
+    from node_process import ROOT as REPO
+    from node_process import launch_file_nodes, ros_args_of_launch_node
+
+    from cugro_ros.ros.coordinator import node_processes
+    from cugro_ros.runs.pipeline_profile import load_profile
+    from cugro_ros.runs.topology import NODES
+
+    params = REPO / "config" / "pipeline_test.yaml"
+    launched = launch_file_nodes(REPO / "launch" / "continual.launch.py", params_file=str(params))
+    assert [(n["executable"], n["name"], n.get("namespace") or "") for n in launched] == \
+        [(n.executable, n.name, n.namespace) for n in NODES]
+    procs = node_processes(load_profile(params), tmp_path)
+
+    def pairs(args: list[str]) -> set[tuple[str, str]]:
+        return {(args[i], args[i + 1]) for i in range(len(args) - 1) if args[i] in ("-r", "--params-file", "-p")}
+
+    for spec, n in zip(NODES, launched, strict=True):
+        # the coordinator passes what launch passes (the node name aside: the executable's default is
+        # the same), plus this run's directories
+        expected = pairs(ros_args_of_launch_node(n)) - {("-r", f"__node:={spec.name}")}
+        got = pairs(procs[spec.key].args)
+        assert expected <= got, (spec.key, expected - got)
+        assert {p for p, _ in spec.run_dir_params} == {v.split(":=")[0] for k, v in got - expected if k == "-p"}
+
+
+def test_the_table_stops_producers_first_and_starts_the_collector_last():
+    from cugro_ros.runs.topology import NODES, stop_groups
+
+    assert [[n.key for n in g] for g in stop_groups()] == [["simulator", "collector"], ["recorder"],
+                                                           ["learner", "policy", "eval_simulator"]]
+    assert [n.key for n in NODES if n.starts_last] == ["collector"]
+    assert len({n.key for n in NODES}) == len(NODES)

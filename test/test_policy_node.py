@@ -7,13 +7,12 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import time
 
 import numpy as np
 import pytest
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
+from helpers import NodeHarness
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, String
@@ -21,10 +20,10 @@ from std_msgs.msg import Float64MultiArray, String
 from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.policy import CuGROPolicy
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.tasks import reference_tasks
-from cugro_ros.nodes import common
-from cugro_ros.nodes.policy import PolicyNode
+from cugro_ros.ros import common
+from cugro_ros.ros.nodes.policy import PolicyNode
+from cugro_ros.runs.trainer import ContinualTrainer
 
 SEED = 3
 TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
@@ -64,25 +63,12 @@ class Probe(Node):
                 self.diagnostics.append((s.level[0], s.message, {kv.key: kv.value for kv in s.values}))
 
 
-class Harness:
+class Harness(NodeHarness):
     def __init__(self, context, **params):
         overrides = [Parameter(k, value=v) for k, v in {"seed": SEED, "diagnostics_period_s": 0.2, **params}.items()]
         self.policy = PolicyNode(context=context, parameter_overrides=overrides)
         self.probe = Probe(context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.policy)
-        self.executor.add_node(self.probe)
-
-    def spin_until(self, condition, what: str, timeout: float = 10.0) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, f"timed out waiting for {what}"
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def spin_for(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
+        super().__init__(context, self.policy, self.probe)
 
     def set_task(self, spec) -> None:
         self.probe.task_pub.publish(common.task_msg(spec))
@@ -97,10 +83,6 @@ class Harness:
         self.spin_until(lambda: len(self.probe.actions) > before, what)
         return self.probe.actions[-1]
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.policy.destroy_node()
-        self.probe.destroy_node()
 
 
 @pytest.fixture
@@ -128,7 +110,7 @@ def test_one_action_per_observation_with_the_current_tasks_head_equal_to_in_proc
     reference = CuGROPolicy.from_checkpoint(run_dir / "task_01")
     for head in (1, 0):
         h.set_task(specs[head])
-        reference.reseed(SEED + 7919 * head)          # the node reseeds at every task message
+        reference.reseed(SEED, head)                  # the node reseeds at every task message
         for o in obs[:6]:
             np.testing.assert_array_equal(h.act(o), reference.act(o, head))
     assert h.policy.counts["actions"] == 12 and sum(h.policy.rejected.values()) == 0

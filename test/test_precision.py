@@ -12,9 +12,9 @@ from cugro_ros.core.cugro.checkpoint import read_manifest, read_weights
 from cugro_ros.core.cugro.config import ConfigError, load_config
 from cugro_ros.core.cugro.policy import CuGROPolicy
 from cugro_ros.core.cugro.rollouts import scripted_dataset
-from cugro_ros.core.cugro.trainer import ContinualTrainer
 from cugro_ros.core.precision import PrecisionError, check_precision, compute_precision, resolve_precision
 from cugro_ros.core.tasks import reference_tasks
+from cugro_ros.runs.trainer import ContinualTrainer
 
 PHASES = ("state", "behavior", "critic", "generation", "relabel", "acting")
 TINY = {"behavior.steps": 20, "state.steps": 20, "critic.steps": 20}

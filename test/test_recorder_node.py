@@ -12,9 +12,11 @@ import sys
 import time
 from pathlib import Path
 
+import helpers
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers import NodeHarness
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -26,8 +28,8 @@ from cugro_ros.core.data.dataset import DatasetError
 from cugro_ros.core.data.mcap_io import dataset_info, read_dataset, recover_file
 from cugro_ros.core.simulation import TaskSimulator
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
-from cugro_ros.nodes import common
-from cugro_ros.nodes.recorder import ConfigError, RecorderNode
+from cugro_ros.ros import common
+from cugro_ros.ros.nodes.recorder import ConfigError, RecorderNode
 
 ROOT = Path(__file__).resolve().parents[1]
 ANNOUNCE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -62,22 +64,16 @@ class Source(Node):
                 self.diagnostics.append((s.level[0], {kv.key: kv.value for kv in s.values}))
 
 
-class Harness:
+class Harness(NodeHarness):
     def __init__(self, context, tmp_path: Path, **params):
         overrides = [Parameter(k, value=v) for k, v in {"output_dir": str(tmp_path), "file_pattern": "t{index}.mcap",
                                                           "diagnostics_period_s": 0.2, **params}.items()]
         self.recorder = RecorderNode(context=context, parameter_overrides=overrides)
         self.source = Source(context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.recorder)
-        self.executor.add_node(self.source)
+        super().__init__(context, self.recorder, self.source)
 
-    def spin_until(self, condition, timeout: float = 10.0, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}; stats {self.recorder.stats()}")
-            self.executor.spin_once(timeout_sec=0.01)
+    def describe(self) -> str:
+        return f"stats {self.recorder.stats()}"
 
     def publish_task(self, spec: TaskSpec) -> None:
         self.source.task_pub.publish(common.task_msg(spec))
@@ -89,9 +85,6 @@ class Harness:
             if (i + 1) % burst == 0:
                 self.spin_until(lambda i=i: self.recorder.stats()["received"] >= start + i + 1, what="delivery")
 
-    def close(self) -> None:
-        self.recorder.destroy_node()
-        self.source.destroy_node()
 
 
 @pytest.fixture
@@ -208,30 +201,22 @@ def test_parameters_are_validated_when_set(harness, tmp_path: Path):
 
 
 def start_recorder(tmp_path: Path, *params: str) -> subprocess.Popen:
-    args = [sys.executable, "-m", "cugro_ros.nodes.recorder", "--ros-args", "-p", f"output_dir:={tmp_path}",
+    args = [sys.executable, "-m", "cugro_ros.ros.nodes.recorder", "--ros-args", "-p", f"output_dir:={tmp_path}",
             "-p", "file_pattern:=rec.mcap", *sum((["-p", p] for p in params), [])]
     return subprocess.Popen(args, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 
 
-class Feeder:
+class Feeder(NodeHarness):
     """A source node in the test process, spinning its own executor."""
 
     def __init__(self, context):
         self.node = Source(context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, condition, timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.02)
+        super().__init__(context, self.node)
 
     def feed(self, spec: TaskSpec, n: int) -> tuple[TaskSimulator, np.ndarray]:
         sim, vectors = rollout(spec, n, seed=5)
-        self.spin_until(lambda: self.node.tr_pub.get_subscription_count() > 0, 15.0, "the recorder's subscription")
+        self.spin_until(lambda: self.node.tr_pub.get_subscription_count() > 0, "the recorder's subscription", 15.0)
         self.node.task_pub.publish(common.task_msg(spec))
         time.sleep(0.3)  # the latched task first (the simulator settles after a switch, too)
         for v in vectors:
@@ -239,15 +224,15 @@ class Feeder:
         return sim, vectors
 
     def wait_diag(self, key: str, value: int, timeout: float = 15.0) -> None:
-        self.spin_until(lambda: any(d.get(key) == str(value) for _, d in self.node.diagnostics), timeout,
-                        f"recorder diagnostics {key}={value}")
+        self.spin_until(lambda: any(d.get(key) == str(value) for _, d in self.node.diagnostics),
+                        f"recorder diagnostics {key}={value}", timeout)
 
 
 @pytest.fixture
 def feeder(rclpy_context):
     f = Feeder(rclpy_context)
     yield f
-    f.node.destroy_node()
+    f.close()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
@@ -260,7 +245,7 @@ def test_signal_finishes_the_open_file(feeder: Feeder, tmp_path: Path, sig):
         proc.send_signal(sig)
         out, _ = proc.communicate(timeout=20)
         assert proc.returncode == 0, out
-        feeder.spin_until(lambda: len(feeder.node.announcements) == 1, 5.0, "the announcement")
+        feeder.spin_until(lambda: len(feeder.node.announcements) == 1, "the announcement", 5.0)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -351,7 +336,7 @@ def test_simulator_to_recorder_end_to_end(rclpy_context, tmp_path: Path):
     for transition, to what the simulator published."""
     from std_srvs.srv import Trigger
 
-    from cugro_ros.nodes.simulator import SimulatorNode
+    from cugro_ros.ros.nodes.simulator import SimulatorNode
 
     sim = SimulatorNode(context=rclpy_context, parameter_overrides=[
         Parameter("family", value="hopper_vel"), Parameter("num_tasks", value=2), Parameter("horizon", value=25),
@@ -365,14 +350,10 @@ def test_simulator_to_recorder_end_to_end(rclpy_context, tmp_path: Path):
         executor.add_node(node)
 
     def spin_until(condition, what: str, timeout: float = 15.0) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, (
-                f"timed out waiting for {what}; recorder {recorder.stats()}; driver: "
-                f"{len(driver.transitions)} transitions, budget {driver.budget}, unanswered "
-                f"{driver._unanswered}, action readers {driver.action_pub.get_subscription_count()}; "
-                f"simulator phase {sim._phase}")
-            executor.spin_once(timeout_sec=0.01)
+        helpers.spin_until(executor, condition, what, timeout, describe=lambda: (
+            f"recorder {recorder.stats()}; driver: {len(driver.transitions)} transitions, budget {driver.budget}, "
+            f"unanswered {driver._unanswered}, action readers {driver.action_pub.get_subscription_count()}; "
+            f"simulator phase {sim._phase}"))
 
     steps = (90, 60)
     try:

@@ -22,8 +22,8 @@ from cugro_ros.core.data.mcap_io import read_dataset, write_dataset
 from cugro_ros.core.data.mcap_reader import McapFile
 from cugro_ros.core.simulation import TaskSimulator
 from cugro_ros.core.tasks import reference_tasks
-from cugro_ros.nodes import common
-from cugro_ros.nodes.recorder import RecorderNode
+from cugro_ros.ros import common
+from cugro_ros.ros.nodes.recorder import RecorderNode
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,7 +2,7 @@ import os
 import subprocess
 import sys
 
-from cugro_ros.ros_env import claim_domain_id
+from cugro_ros.ros.env import claim_domain_id
 
 
 def test_session_fixture_isolates_dds(ros_domain_id):
@@ -13,7 +13,7 @@ def test_session_fixture_isolates_dds(ros_domain_id):
 
 def test_two_sessions_get_different_domains(ros_domain_id):
     # Another process claiming a domain while this session holds its own never gets ours.
-    code = "from cugro_ros.ros_env import claim_domain_id; print(claim_domain_id())"
+    code = "from cugro_ros.ros.env import claim_domain_id; print(claim_domain_id())"
     seen = {int(subprocess.check_output([sys.executable, "-c", code], text=True)) for _ in range(3)}
     assert ros_domain_id not in seen
 

@@ -8,7 +8,7 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from cugro_ros.nodes import common
+from cugro_ros.ros import common
 
 
 class BadValue(ValueError):
@@ -90,7 +90,7 @@ def test_keep_spinning_stops_the_spin_once_loop():
 BURST = """
 import sys, time
 from rclpy.node import Node
-from cugro_ros.nodes import common
+from cugro_ros.ros import common
 
 class Slow(Node):
     def destroy_node(self):

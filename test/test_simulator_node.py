@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers import NodeHarness
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -25,8 +26,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from cugro_ros.core.simulation import TaskSimulator
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
-from cugro_ros.nodes import common
-from cugro_ros.nodes.simulator import SimulatorNode
+from cugro_ros.ros import common
+from cugro_ros.ros.nodes.simulator import SimulatorNode
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 INSTALLED = ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros" / "simulator"
@@ -80,27 +81,13 @@ class Driver(Node):
         self.action_pub.publish(common.array_msg(np.asarray(action, dtype=np.float64)))
 
 
-class Harness:
+class Harness(NodeHarness):
     def __init__(self, context, **params):
         self.context = context
         overrides = [Parameter(k, value=v) for k, v in params.items()]
         self.sim = SimulatorNode(context=context, parameter_overrides=overrides)
         self.driver = Driver(context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.sim)
-        self.executor.add_node(self.driver)
-
-    def spin_until(self, condition, timeout: float = 5.0, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def spin_for(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
+        super().__init__(context, self.sim, self.driver)
 
     def wait_matched(self) -> None:
         self.spin_until(lambda: self.driver.action_pub.get_subscription_count() > 0, what="action subscription")
@@ -132,10 +119,6 @@ class Harness:
         self.spin_until(ok, timeout=5.0, what=f"diagnostics with {expect}")
         return self.driver.diagnostics[-1]
 
-    def close(self):
-        self.executor.shutdown()
-        self.sim.destroy_node()
-        self.driver.destroy_node()
 
 
 @pytest.fixture
@@ -399,7 +382,7 @@ def test_installed_executable_publishes_and_exits_cleanly(rclpy_context, sig):
                          ids=["missing-file", "int-for-double", "bad-mode"])
 def test_invalid_startup_configuration_exits_1_with_the_reason(override, reason):
     result = subprocess.run(
-        [sys.executable, "-m", "cugro_ros.nodes.simulator", "--ros-args", "-p", override],
+        [sys.executable, "-m", "cugro_ros.ros.nodes.simulator", "--ros-args", "-p", override],
         env=_subprocess_env() | {"PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=30)
     assert result.returncode == 1, result.stderr
     assert reason in result.stderr and "Traceback" not in result.stderr, result.stderr

@@ -50,7 +50,6 @@ def _seed_list(text: str, flag: str) -> list[int]:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from cugro_ros.core.cugro.benchmark import run_benchmark, run_seeds
     from cugro_ros.core.cugro.checkpoint import CheckpointError
     from cugro_ros.core.cugro.config import ConfigError
     from cugro_ros.core.cugro.learner import LearnerError
@@ -60,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     from cugro_ros.core.evaluation.aggregate import format_aggregate_table, update_summary
     from cugro_ros.core.evaluation.report import format_table
     from cugro_ros.core.tasks import TaskSpecError
+    from cugro_ros.runs.benchmark import run_benchmark, run_seeds
 
     try:
         if args.episodes is not None:

@@ -42,8 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from cugro_ros.core.collect import ConfigError, collect_tasks, load_profile
     from cugro_ros.core.tasks import TaskSpecError, get_family
+    from cugro_ros.runs.collect import ConfigError, collect_tasks, load_profile
 
     torch.set_num_threads(1)
     try:
@@ -78,12 +78,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _node_executables() -> Path:
     """install/cugro_ros/lib/cugro_ros, found through the ament index (or next to the source tree)."""
-    try:
-        from ament_index_python.packages import get_package_prefix
+    from cugro_ros.ros.node_processes import executable_dir
 
-        directory = Path(get_package_prefix("cugro_ros")) / "lib" / "cugro_ros"
-    except (ImportError, LookupError, OSError, ValueError):
-        directory = Path(__file__).resolve().parents[2] / "install" / "cugro_ros" / "lib" / "cugro_ros"
+    directory = executable_dir()
     for name in ("simulator", "collector"):
         if not (directory / name).exists():
             raise FileNotFoundError(f"{directory / name} is missing: build with `bash scripts/setup.sh` "
@@ -93,8 +90,8 @@ def _node_executables() -> Path:
 
 def collect_over_ros(args: argparse.Namespace, config, num_tasks: int) -> int:
     """Run the simulator and collector nodes as subprocesses until the collector has done every task."""
-    from cugro_ros.core.collect import profile_path
-    from cugro_ros.ros_env import isolate_ros_env
+    from cugro_ros.ros.env import isolate_ros_env
+    from cugro_ros.runs.collect import profile_path
 
     env = isolate_ros_env()  # loopback discovery and a claimed domain, inherited by both nodes
     try:

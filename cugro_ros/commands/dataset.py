@@ -103,22 +103,10 @@ def _recover(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    import os
-    from pathlib import Path
-
-    import numpy as np
-
     from cugro_ros.core.data.mcap_io import read_dataset
+    from cugro_ros.core.data.npz import write_npz
 
     ds = read_dataset(args.files)
-    out = Path(args.output)
-    if out.suffix != ".npz":
-        out = out.with_suffix(".npz")
-    tmp = out.with_name(f".{out.name}.partial.npz")
-    np.savez(tmp, obs=ds.obs, actions=ds.actions, rewards=ds.rewards, next_obs=ds.next_obs,
-             terminated=ds.terminated, truncated=ds.truncated, episode=ds.episode, step=ds.step,
-             behavior_return=np.float64(ds.behavior_return), random_return=np.float64(ds.random_return),
-             spec=np.array(ds.spec.to_json()), metadata=np.array(json.dumps(ds.metadata, sort_keys=True)))
-    os.replace(tmp, out)
+    out = write_npz(ds, args.output)
     print(f"{out}: {len(ds)} transitions of {ds.spec.describe()} from {len(args.files)} file(s)")
     return 0

@@ -24,9 +24,9 @@ def run(args: argparse.Namespace) -> int:
 
     from cugro_ros.core.cugro.checkpoint import CheckpointError
     from cugro_ros.core.cugro.config import ConfigError
-    from cugro_ros.core.cugro.trainer import latest_checkpoint
     from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
     from cugro_ros.core.evaluation.report import write_json
+    from cugro_ros.runs.run_dir import latest_checkpoint
 
     if args.episodes is not None and args.episodes < 1:
         print("cugro evaluate: --episodes must be >= 1", file=sys.stderr)

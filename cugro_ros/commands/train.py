@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace, config, method, datasets, ctx) -> int:
     from cugro_ros.core.cugro.loops import ProgressLog
-    from cugro_ros.core.cugro.trainer import ContinualTrainer
+    from cugro_ros.runs.trainer import ContinualTrainer
 
     log = ProgressLog(enabled=not args.quiet)
     log.info(f"cugro train: method {method.name}, config {config.profile or args.config}, {len(datasets)} task(s): "
@@ -97,7 +97,7 @@ def _train(args: argparse.Namespace, config, method, datasets, ctx) -> int:
     on_task = None
     evaluate = args.evaluate and ctx.is_main    # evaluation and results: rank 0 only
     if evaluate:
-        from cugro_ros.core.evaluation.continual import MethodEvaluator
+        from cugro_ros.runs.method_evaluation import MethodEvaluator
 
         evaluator = MethodEvaluator(method.name, args.out, len(datasets), config, log, datasets)
         on_task = evaluator.on_task

@@ -20,17 +20,16 @@ returned actions are normalised: denormalise them with the task's action normali
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import torch
 from torch import Tensor
 
 from cugro_ros.core.diffusion.models import BehaviorModel
-from cugro_ros.core.diffusion.samplers import Solver
+from cugro_ros.core.diffusion.samplers import DEFAULT_SOLVER, DEFAULT_STEPS, Solver
 
 QFn = Callable[[Tensor, Tensor], Tensor]
 
-DEFAULT_ACT_STEPS = 15  # SfBC acts with 15 steps
-DEFAULT_ACT_SOLVER = "dpmpp_2m"
 
 
 def choose(q: Tensor, candidates: Tensor, alpha: float = 100.0, num_selected: int = 4, deterministic: bool = False,
@@ -61,8 +60,8 @@ def select_actions(
     alpha: float = 100.0,
     num_selected: int = 4,
     deterministic: bool = False,
-    steps: int = DEFAULT_ACT_STEPS,
-    solver: str | Solver = DEFAULT_ACT_SOLVER,
+    steps: int = DEFAULT_STEPS,
+    solver: str | Solver = DEFAULT_SOLVER,
     generator: torch.Generator | None = None,
     task_ids: Tensor | int | None = None,
 ) -> Tensor:
@@ -86,22 +85,10 @@ def select_actions(
         return choose(q, cand.reshape(b, num_candidates, -1), alpha, num_selected, deterministic, generator)
 
 
-def select_action(
-    behavior: BehaviorModel,
-    q_fn: QFn,
-    state_norm: Tensor,
-    num_candidates: int = 32,
-    alpha: float = 100.0,
-    num_selected: int = 4,
-    deterministic: bool = False,
-    steps: int = DEFAULT_ACT_STEPS,
-    solver: str | Solver = DEFAULT_ACT_SOLVER,
-    generator: torch.Generator | None = None,
-    task_ids: Tensor | int | None = None,
-) -> Tensor:
-    """One SfBC decision: a normalised state (state_dim,) -> a normalised action (action_dim,)."""
+def select_action(behavior: BehaviorModel, q_fn: QFn, state_norm: Tensor, **options: Any) -> Tensor:
+    """One SfBC decision: a normalised state (state_dim,) -> a normalised action (action_dim,).
+    `options` are select_actions' keyword arguments."""
     if state_norm.ndim != 1:
         raise ValueError(f"select_action: state must be 1-D (state_dim,), got {tuple(state_norm.shape)}; "
                          "use select_actions for a batch")
-    return select_actions(behavior, q_fn, state_norm[None], num_candidates, alpha, num_selected, deterministic,
-                          steps, solver, generator, task_ids)[0]
+    return select_actions(behavior, q_fn, state_norm[None], **options)[0]

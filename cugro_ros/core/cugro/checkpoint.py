@@ -30,13 +30,18 @@ from typing import Any
 import numpy as np
 import torch
 
-FORMAT = "cugro-checkpoint"
-VERSION = 1
-MANIFEST = "manifest.json"
+from cugro_ros.core.cugro.manifest import (
+    FORMAT,
+    MANIFEST,
+    VERSION,
+    CheckpointError,
+    ManifestEscape,
+    manifest_file,
+    read_manifest,
+)
 
-
-class CheckpointError(ValueError):
-    """A checkpoint is missing, from another format/version, incomplete or inconsistent."""
+__all__ = ["FORMAT", "MANIFEST", "VERSION", "CheckpointError", "ManifestEscape", "manifest_file", "read_manifest",
+           "load_into", "read_arrays", "read_weights", "shapes_of", "write_checkpoint"]
 
 
 def _fsync_dir(path: Path) -> None:
@@ -100,63 +105,6 @@ def write_checkpoint(path: str | os.PathLike, manifest: dict[str, Any], weights:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
-
-
-def manifest_file(path: str | os.PathLike, name: str, entry: Any) -> Path:
-    """The file of the manifest's `files[name]` entry, inside the checkpoint directory `path`.
-
-    A manifest is data from whoever wrote the directory, and the directory may have passed a path
-    confinement check (nodes/paths.py): so the file must be a plain file name (no directory part, no
-    `..`, not absolute, no NUL, not empty) that still lies in `path` once symlinks are resolved.
-    Raises CheckpointError naming the checkpoint, the entry and the rule; does not check existence.
-    """
-    path = Path(path)
-    file = entry.get("file") if isinstance(entry, dict) else None
-    where = f"checkpoint {path}: manifest entry files[{name!r}] = {file!r}"
-    if not isinstance(file, str) or not file or "\x00" in file:
-        raise CheckpointError(f"{where} is not a non-empty file name without NUL characters")
-    given = Path(file)
-    if given.is_absolute():
-        raise CheckpointError(f"{where} is an absolute path: a manifest may only name files in its directory")
-    if ".." in given.parts:
-        raise CheckpointError(f"{where} contains '..': a manifest may only name files in its directory")
-    if len(given.parts) != 1:     # also "." (no parts): the directory itself
-        raise CheckpointError(f"{where} is not a plain file name: a manifest may only name files in its directory")
-    joined = path / file
-    # A symlinked weight file (or a dangling one) pointing outside would be opened by the loader.
-    try:
-        resolved, inside = joined.resolve(), path.resolve()
-    except (OSError, RuntimeError) as exc:    # a symlink loop
-        raise CheckpointError(f"{where} cannot be resolved: {exc}") from None
-    if not resolved.is_relative_to(inside):
-        raise CheckpointError(f"{where} resolves to '{resolved}' through a symlink that leaves the checkpoint "
-                              "directory")
-    return joined
-
-
-def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
-    path = Path(path)
-    if not path.is_dir():
-        raise CheckpointError(f"checkpoint {path} does not exist or is not a directory")
-    manifest_path = path / MANIFEST
-    if not manifest_path.is_file():
-        raise CheckpointError(f"checkpoint {path}: missing file {manifest_path}")
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"checkpoint {manifest_path}: not valid JSON: {exc}") from exc
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {manifest_path}: format is {manifest.get('format')!r}, expected {FORMAT!r}"
-                              if isinstance(manifest, dict) else f"checkpoint {manifest_path}: not a JSON object")
-    if manifest.get("version") != VERSION:
-        raise CheckpointError(f"checkpoint {manifest_path}: format version {manifest.get('version')!r} is not "
-                              f"supported (this build reads version {VERSION})")
-    if not isinstance(manifest.get("files"), dict):
-        raise CheckpointError(f"checkpoint {manifest_path}: field 'files' is missing")
-    # Refuse a hostile manifest before anything is loaded, whichever files the caller then reads.
-    for name, entry in manifest["files"].items():
-        manifest_file(path, name, entry)
-    return manifest
 
 
 def read_weights(path: str | os.PathLike, manifest: dict[str, Any], name: str) -> dict[str, torch.Tensor]:

@@ -18,17 +18,17 @@ import os
 import types
 import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
+
+from cugro_ros.core.diffusion.samplers import DEFAULT_SOLVER, DEFAULT_STEPS
+from cugro_ros.core.profiles import ConfigError, find_profile
+
+__all__ = ["ConfigError", "CuGROConfig", "load_config", "parse_override"]
 
 POLICY_FRAMES = ("global", "task")
 BATCH_MODES = ("global", "per_rank")
 LR_SCALINGS = ("none", "linear", "sqrt")
 BACKENDS = ("auto", "gloo", "nccl")
-
-
-class ConfigError(ValueError):
-    """A config file or value is invalid; the message names the file and the dotted key."""
 
 
 @dataclass
@@ -104,8 +104,8 @@ class ReplayConfig:
 class ActingConfig:
     """SfBC selection at decision time (design note, "Acting")."""
 
-    solver: str = "dpmpp_2m"
-    steps: int = 15              # SfBC acts with 15 steps
+    solver: str = DEFAULT_SOLVER     # dpmpp_2m (core/diffusion/samplers.py)
+    steps: int = DEFAULT_STEPS       # SfBC acts with 15 steps
     num_candidates: int = 32     # M
     alpha: float = 100.0         # softmax(alpha * Q^k)
     num_selected: int = 4        # drawn without replacement and averaged (1 for manipulation)
@@ -351,36 +351,11 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
 # Files and profiles
 
 
-def config_dirs() -> list[Path]:
-    """Where profile names are looked up: the source tree's config/, then each ament prefix's share."""
-    dirs = [Path(__file__).resolve().parents[3] / "config"]
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            dirs.append(Path(prefix) / "share" / "cugro_ros" / "config")
-    return dirs
-
-
-def resolve_config_path(name_or_path: str | os.PathLike) -> Path:
-    """A profile name (`cpu` -> config/learner_cpu.yaml) or a path to a YAML file."""
-    text = str(name_or_path)
-    path = Path(text)
-    if path.suffix in (".yaml", ".yml") or os.sep in text:
-        if not path.is_file():
-            raise ConfigError(f"config file {path} does not exist")
-        return path
-    for directory in config_dirs():
-        candidate = directory / f"learner_{text}.yaml"
-        if candidate.is_file():
-            return candidate
-    searched = ", ".join(str(d) for d in config_dirs())
-    raise ConfigError(f"unknown config profile '{text}': no learner_{text}.yaml in {searched}")
-
-
 def load_config(name_or_path: str | os.PathLike = "cpu", overrides: dict[str, Any] | None = None) -> CuGROConfig:
     """Load a profile or YAML file; `overrides` are dotted keys applied after loading."""
     import yaml
 
-    path = resolve_config_path(name_or_path)
+    path = find_profile("learner", name_or_path)
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:

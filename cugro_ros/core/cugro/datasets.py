@@ -1,4 +1,4 @@
-"""Reading the per-task datasets the learner trains on (MCAP files of the recorder, .npz of `cugro collect`)."""
+"""Reading the per-task datasets the learner trains on (MCAP files, or .npz of `cugro dataset export`)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ DATASET_SUFFIXES = (".mcap", ".npz")
 
 def load_task_dataset(path: str | os.PathLike) -> Dataset:
     """One task's dataset: an .mcap file, a directory of .mcap files (one task, concatenated in name
-    order) or an .npz file written by `cugro collect`."""
+    order) or an .npz file written by `cugro dataset export`."""
     path = Path(path)
     if path.is_dir():
         files = sorted(path.glob("*.mcap"))
@@ -25,9 +25,9 @@ def load_task_dataset(path: str | os.PathLike) -> Dataset:
     if path.suffix == ".mcap":
         return read_dataset([path])
     if path.suffix == ".npz":
-        from cugro_ros.core.collect import load_npz_dataset
+        from cugro_ros.core.data.npz import read_npz
 
-        return load_npz_dataset(path)
+        return read_npz(path)
     raise DatasetError(f"{path}: unknown dataset file type '{path.suffix}' (expected .mcap or .npz)")
 
 

@@ -31,22 +31,18 @@ resumed at a phase boundary gives the same weights as an uninterrupted one.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-import hashlib
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
 
-from cugro_ros import __version__
-from cugro_ros.core.cugro.checkpoint import CheckpointError, load_into, read_arrays, read_manifest, read_weights
 from cugro_ros.core.cugro.config import CuGROConfig
 from cugro_ros.core.cugro.critic import MultiHeadCritic
-from cugro_ros.core.cugro.distributed import DistContext, batch_plan, check_batches, sample_actions, sample_states
+from cugro_ros.core.cugro.distributed import DistContext, batch_plan, check_batches
+from cugro_ros.core.cugro.learner_checkpoint import LearnerCheckpoint
 from cugro_ros.core.cugro.loops import (
     FitStats,
     IndexSampler,
@@ -57,136 +53,32 @@ from cugro_ros.core.cugro.loops import (
     steps_for,
 )
 from cugro_ros.core.cugro.methods import Method, get_method
+from cugro_ros.core.cugro.records import (
+    PolicyFrame,
+    TaskProgress,
+    TaskRecord,
+    dataset_fingerprint,
+    phase_seed,
+    union_normalizer,
+)
+from cugro_ros.core.cugro.replay import ReplayGeneration, to_numpy
 from cugro_ros.core.cugro.returns import ReturnStats, episode_cuts, monte_carlo_returns, planned_returns
 from cugro_ros.core.data import Dataset
 from cugro_ros.core.diffusion.models import BehaviorModel, StateModel
 from cugro_ros.core.diffusion.schedule import VPSchedule
 from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.normalize import MinMaxNormalizer
-from cugro_ros.core.precision import PrecisionError, check_precision, compute_precision, resolve_precision
+from cugro_ros.core.precision import PrecisionError, check_precision, compute_precision
 from cugro_ros.core.tasks import TaskSpec, make_env
 
 PHASES = ("replay", "state", "behavior", "relabel", "critic")
 
+__all__ = ["PHASES", "CuGROLearner", "LearnerError", "PolicyFrame", "TaskProgress", "TaskRecord", "dataset_fingerprint",
+           "phase_seed", "union_normalizer"]
+
 
 class LearnerError(ValueError):
     """Inputs to the learner do not fit (dimensions, task order, missing old datasets)."""
-
-
-def phase_seed(seed: int, position: int, phase: str) -> int:
-    digest = hashlib.sha256(f"cugro/{seed}/{position}/{phase}".encode()).digest()
-    return int.from_bytes(digest[:8], "little") & ((1 << 63) - 1)
-
-
-def dataset_fingerprint(dataset: Dataset) -> str:
-    h = hashlib.sha256(dataset.spec.to_json().encode())
-    for name in ("obs", "actions", "rewards", "terminated", "truncated", "episode"):
-        h.update(np.ascontiguousarray(getattr(dataset, name)).tobytes())
-    return h.hexdigest()[:16]
-
-
-def union_normalizer(normalizers: Sequence[MinMaxNormalizer]) -> MinMaxNormalizer:
-    """The min-max normaliser over the union of the given boxes."""
-    low = np.min(np.stack([n.low for n in normalizers]), axis=0)
-    high = np.max(np.stack([n.high for n in normalizers]), axis=0)
-    return MinMaxNormalizer(low, high)
-
-
-# --------------------------------------------------------------------------------------------
-# What the learner keeps per task, and the normalisation frames
-
-
-@dataclass
-class TaskRecord:
-    spec: TaskSpec
-    state_norm: MinMaxNormalizer
-    action_norm: MinMaxNormalizer
-    returns: ReturnStats
-    num_transitions: int
-    fingerprint: str
-    behavior_return: float
-    random_return: float
-    action_low: list[float]
-    action_high: list[float]
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"spec": self.spec.to_dict(), "state_normalizer": self.state_norm.to_dict(),
-                "action_normalizer": self.action_norm.to_dict(), "return_stats": self.returns.to_dict(),
-                "num_transitions": self.num_transitions, "fingerprint": self.fingerprint,
-                "behavior_return": self.behavior_return, "random_return": self.random_return,
-                "action_low": self.action_low, "action_high": self.action_high}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> TaskRecord:
-        return cls(TaskSpec.from_dict(d["spec"]), MinMaxNormalizer.from_dict(d["state_normalizer"]),
-                   MinMaxNormalizer.from_dict(d["action_normalizer"]), ReturnStats.from_dict(d["return_stats"]),
-                   int(d["num_transitions"]), str(d["fingerprint"]), float(d["behavior_return"]),
-                   float(d["random_return"]), list(d["action_low"]), list(d["action_high"]))
-
-
-@dataclass
-class PolicyFrame:
-    """How states/actions are normalised for the behavior model and the critic."""
-
-    mode: str                                   # "global" | "task"
-    records: list[TaskRecord]
-    global_state: MinMaxNormalizer | None = None
-    global_action: MinMaxNormalizer | None = None
-
-    def state_norm(self, task: int) -> MinMaxNormalizer:
-        return self.global_state if self.mode == "global" else self.records[task].state_norm
-
-    def action_norm(self, task: int) -> MinMaxNormalizer:
-        return self.global_action if self.mode == "global" else self.records[task].action_norm
-
-    def refit(self) -> None:
-        """Global bounds = union of every registered task's bounds (they only grow)."""
-        self.global_state = union_normalizer([r.state_norm for r in self.records])
-        self.global_action = union_normalizer([r.action_norm for r in self.records])
-
-    def normalize(self, states: np.ndarray, actions: np.ndarray, tasks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Row-wise normalisation; `tasks[i]` picks the normaliser in the per-task frame."""
-        s, a = np.empty_like(states, dtype=np.float64), np.empty_like(actions, dtype=np.float64)
-        for k in np.unique(tasks):
-            rows = tasks == k
-            s[rows] = self.state_norm(int(k)).normalize(states[rows])
-            a[rows] = self.action_norm(int(k)).normalize(actions[rows])
-        return s, a
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"mode": self.mode,
-                "global_state": self.global_state.to_dict() if self.global_state else None,
-                "global_action": self.global_action.to_dict() if self.global_action else None}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], records: list[TaskRecord]) -> PolicyFrame:
-        return cls(d["mode"], records,
-                   MinMaxNormalizer.from_dict(d["global_state"]) if d.get("global_state") else None,
-                   MinMaxNormalizer.from_dict(d["global_action"]) if d.get("global_action") else None)
-
-
-@dataclass
-class TaskProgress:
-    """A task in progress: which phases are done, the pseudo data, timings."""
-
-    position: int
-    phases_done: list[str] = field(default_factory=list)
-    replay: dict[str, np.ndarray] = field(default_factory=dict)
-    old_frame: dict[str, Any] | None = None
-    phases: dict[str, dict[str, Any]] = field(default_factory=dict)   # per-phase stats (seconds, rates, memory)
-
-    @property
-    def complete(self) -> bool:
-        return "critic" in self.phases_done
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"position": self.position, "phases_done": list(self.phases_done), "old_frame": self.old_frame,
-                "phases": self.phases}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], replay: dict[str, np.ndarray] | None) -> TaskProgress:
-        return cls(int(d["position"]), list(d["phases_done"]), dict(replay or {}), d.get("old_frame"),
-                   dict(d.get("phases", {})))
 
 
 def _action_bounds(spec: TaskSpec) -> tuple[list[float], list[float]]:
@@ -197,15 +89,11 @@ def _action_bounds(spec: TaskSpec) -> tuple[list[float], list[float]]:
         env.close()
 
 
-def _numpy(x: torch.Tensor) -> np.ndarray:
-    return x.detach().double().cpu().numpy()   # also from a bf16 tensor (numpy has no bf16)
-
-
 # --------------------------------------------------------------------------------------------
 # The learner
 
 
-class CuGROLearner:
+class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
     """The three models, the per-task records and Algorithm 1. One instance per run of a method."""
 
     def __init__(self, config: CuGROConfig, method: Method | str, log: ProgressLog | None = None):
@@ -428,107 +316,6 @@ class CuGROLearner:
     def _generator(self, position: int, phase: str) -> torch.Generator:
         return torch.Generator(device=self.device).manual_seed(phase_seed(self.config.seed, position, phase) ^ 0x5EED)
 
-    def _make_replay(self, real_count: int, position: int, old: list[Dataset] | None,
-                     stats: dict[str, Any]) -> dict[str, np.ndarray]:
-        """Replay data for old tasks 0..position-1, raw (denormalised) states/actions plus labels."""
-        m = self.method
-        if not m.replays:
-            return {}
-        if m.state_source == "real":
-            return self._real_replay(old, range(position))
-        if m.needs_state_model and self.state_model_tasks < position:
-            raise LearnerError(f"the state model was trained on {self.state_model_tasks} task(s) but task "
-                               f"{position - 1} must be replayed (was state.train_on_final_task false?)")
-        n = max(1, round(self.config.replay.pseudo_ratio * real_count))
-        gen = self._generator(position, "replay")
-        states, actions, heads = [], [], []
-        start = time.perf_counter()
-        bar = self.log.bar(n * position, f"[{m.name} task {position}] pseudo samples")
-        with bar, self._precision("generation"):
-            for k in range(position):
-                s_raw = self._pseudo_states(k, n, gen, bar)
-                a_raw = self._pseudo_actions(s_raw, k, self.frame, gen)
-                states.append(s_raw)
-                actions.append(a_raw)
-                heads.append(np.full(n, k, dtype=np.int64))
-        seconds = time.perf_counter() - start
-        replay = {"states": np.concatenate(states), "actions": np.concatenate(actions), "heads": np.concatenate(heads)}
-        stats.update(pseudo_samples=int(n * position), pseudo_per_task=int(n),
-                     pseudo_per_s=round(n * position / seconds, 1) if seconds > 0 else None)
-        if m.labels_from_old_critic:
-            with self._precision("relabel"):
-                replay["labels"] = self._q_labels(replay, self.critic, self.frame)
-        return replay
-
-    def _real_replay(self, datasets: list[Dataset], tasks) -> dict[str, np.ndarray]:
-        """Oracle/multitask: the real old data, labelled with each task's real normalised MC returns."""
-        states, actions, heads, labels = [], [], [], []
-        for k, d in zip(tasks, datasets, strict=True):
-            states.append(d.obs)
-            actions.append(d.actions)
-            heads.append(np.full(len(d), k, dtype=np.int64))
-            labels.append(self.mc_targets(d, k))
-        return {"states": np.concatenate(states), "actions": np.concatenate(actions),
-                "heads": np.concatenate(heads), "labels": np.concatenate(labels)}
-
-    def _pseudo_states(self, task: int, n: int, gen: torch.Generator, bar) -> np.ndarray:
-        """n raw states of old task `task`: p(s | k) (or noise) in task k's box, denormalised."""
-        c = self.config.replay
-        out = []
-        for start in range(0, n, c.batch_size):
-            count = min(c.batch_size, n - start)
-            if self.method.state_source == "generated":
-                with torch.no_grad():   # split across ranks under torchrun, the same rows on every rank
-                    s_norm = sample_states(self.dist, self.state_model, task, count, c.steps, c.solver, gen)
-            else:  # noise: N(0, noise_std^2) in the normalised box, clipped to [-1, 1]
-                s_norm = torch.randn(count, self.state_dim, generator=gen, device=self.device)
-                s_norm = (s_norm * c.noise_std).clamp_(-1.0, 1.0)
-            out.append(self.records[task].state_norm.denormalize(_numpy(s_norm)))
-            bar.update(count)
-        return np.concatenate(out)
-
-    def _pseudo_actions(self, s_raw: np.ndarray, task: int, frame: PolicyFrame, gen: torch.Generator) -> np.ndarray:
-        """a_hat ~ mu(a | s_hat) for raw states, in and out of the behavior model's `frame`."""
-        c = self.config.replay
-        s_norm = frame.state_norm(task).normalize(s_raw)
-        out = []
-        with torch.no_grad():
-            for start in range(0, len(s_norm), c.batch_size):
-                a = sample_actions(self.dist, self.behavior, self._tensor(s_norm[start:start + c.batch_size]),
-                                   c.steps, c.solver, gen, self._behavior_task(task))
-                out.append(frame.action_norm(task).denormalize(_numpy(a)))
-        return np.concatenate(out)
-
-    def _q_labels(self, replay: dict[str, np.ndarray], critic: MultiHeadCritic, frame: PolicyFrame) -> np.ndarray:
-        """Q_old^k(s_hat, a_hat) for every pseudo row (head = its old task), in the critic's `frame`."""
-        s, a = frame.normalize(replay["states"], replay["actions"], replay["heads"])
-        out = []
-        with torch.no_grad():
-            for start in range(0, len(s), 65536):
-                sl = slice(start, start + 65536)
-                q = critic(self._tensor(s[sl]), self._tensor(a[sl]), self._tensor(replay["heads"][sl], np.int64))
-                out.append(_numpy(q))
-        return np.concatenate(out)
-
-    def _relabel(self, progress: TaskProgress, stats: dict[str, Any]) -> None:
-        """Reference step: pseudo actions from the NEW behavior model, labels from the OLD critic."""
-        replay = progress.replay
-        gen = self._generator(progress.position, "relabel")
-        start = time.perf_counter()
-        actions = np.empty_like(replay["actions"])
-        with self._precision("relabel"):
-            for k in np.unique(replay["heads"]):
-                rows = replay["heads"] == k
-                actions[rows] = self._pseudo_actions(replay["states"][rows], int(k), self.frame, gen)
-        replay["actions"] = actions
-        seconds = time.perf_counter() - start
-        stats.update(pseudo_samples=int(len(actions)),
-                     pseudo_per_s=round(len(actions) / seconds, 1) if seconds > 0 else None)
-        # The critic has not been trained on task K yet: it is still the frozen old critic, in the old frame.
-        old_frame = PolicyFrame.from_dict(progress.old_frame, self.records)
-        with self._precision("relabel"):
-            replay["labels"] = self._q_labels(replay, self.critic, old_frame)
-
     # -- training phases --------------------------------------------------------------------------
     def _behavior_task(self, task: int) -> int | None:
         """The behavior model's condition when sampling for one task: `task` if it is task-conditioned."""
@@ -692,7 +479,7 @@ class CuGROLearner:
                                             num_per_state=a_cfg.num_candidates, task_ids=self._behavior_task(task))
                 q = self.critic(s.repeat_interleave(a_cfg.num_candidates, 0), cand, task).view(len(s), -1)
                 w = torch.softmax(a_cfg.alpha * q, dim=1)
-                out.append(_numpy((w * q).sum(dim=1)))
+                out.append(to_numpy((w * q).sum(dim=1)))
         return np.concatenate(out)
 
     # -- acting (for evaluation and the policy node) ----------------------------------------------
@@ -712,83 +499,8 @@ class CuGROLearner:
         with self._precision("acting"):
             a = select_actions(self.behavior, q_fn, s, a_cfg.num_candidates, a_cfg.alpha, a_cfg.num_selected,
                                deterministic, a_cfg.steps, a_cfg.solver, generator, self._behavior_task(task))
-        raw = self.frame.action_norm(task).denormalize(_numpy(a))
+        raw = self.frame.action_norm(task).denormalize(to_numpy(a))
         rec = self.records[task]
         return np.clip(raw, rec.action_low, rec.action_high)
 
     # -- checkpoints --------------------------------------------------------------------------------
-    def manifest(self, progress: TaskProgress | None = None) -> dict[str, Any]:
-        complete = progress is None or progress.complete
-        return {
-            "kind": "complete" if complete else "partial",
-            "method": self.method.name,
-            "config": self.config.to_dict(),
-            # What each phase computed in (`auto` resolved on this device); the weights are fp32 whatever
-            # it says, so the checkpoint loads and acts at any precision.
-            "precision": {name: resolve_precision(value, self.device)
-                          for name, value in dataclasses.asdict(self.config.precision).items()},
-            "dims": {"state_dim": self.state_dim, "action_dim": self.action_dim},
-            "tasks": [r.to_dict() for r in self.records],
-            "frame": self.frame.to_dict(),
-            "state_model_tasks": self.state_model_tasks,
-            "critic_heads": self.critic.num_heads if self.critic else 0,
-            "history": self.history,
-            "progress": None if complete else progress.to_dict(),
-            "cugro_ros_version": __version__,
-        }
-
-    def weights(self) -> dict[str, dict[str, torch.Tensor]]:
-        out = {}
-        if self.behavior is not None:
-            out["behavior"] = self.behavior.state_dict()
-            out["critic"] = self.critic.state_dict()
-        if self.state_model is not None:
-            out["state"] = self.state_model.state_dict()
-        return out
-
-    def replay_arrays(self, progress: TaskProgress | None) -> dict[str, np.ndarray] | None:
-        return progress.replay if progress is not None and not progress.complete and progress.replay else None
-
-    @classmethod
-    def from_checkpoint(cls, path, log: ProgressLog | None = None, config: CuGROConfig | None = None,
-                        load_state_model: bool = True) -> tuple[CuGROLearner, TaskProgress | None]:
-        """Rebuild the learner (and the in-progress task, for a phase checkpoint) from a directory.
-
-        `config` replaces the stored config (the caller checks that it is compatible); acting needs no
-        state model (`load_state_model=False`).
-        """
-        manifest = read_manifest(path)
-        try:
-            stored = CuGROConfig.from_dict(manifest["config"], f"{path}/manifest.json config")
-            learner = cls(config or stored, manifest["method"], log)
-            learner.records.extend(TaskRecord.from_dict(t) for t in manifest["tasks"])
-            learner.frame = PolicyFrame.from_dict(manifest["frame"], learner.records)
-            learner.state_model_tasks = int(manifest["state_model_tasks"])
-            learner.history = list(manifest["history"])
-            dims = manifest["dims"]
-            heads = int(manifest["critic_heads"])
-        except (KeyError, TypeError, ValueError) as exc:
-            if isinstance(exc, CheckpointError):
-                raise
-            raise CheckpointError(f"checkpoint {path}/manifest.json: malformed: {exc!r}") from exc
-        if dims["state_dim"] is not None:
-            with_state = load_state_model and "state" in manifest["files"]
-            learner._build_models(int(dims["state_dim"]), int(dims["action_dim"]), with_state)
-            learner.critic.ensure_heads(heads)
-            learner.critic.to(learner.device)
-            load_into(learner.behavior, read_weights(path, manifest, "behavior"), f"{path}/behavior.pt")
-            load_into(learner.critic, read_weights(path, manifest, "critic"), f"{path}/critic.pt")
-            if learner.state_model is not None:
-                load_into(learner.state_model, read_weights(path, manifest, "state"), f"{path}/state.pt")
-            for model in (learner.behavior, learner.critic, learner.state_model):
-                if model is not None:
-                    model.eval()
-        progress = None
-        if manifest.get("kind") == "partial":
-            progress = TaskProgress.from_dict(manifest["progress"], read_arrays(path, manifest))
-        return learner, progress
-
-    def copy_models(self) -> dict[str, torch.nn.Module]:
-        """Frozen deep copies (for tests and diagnostics)."""
-        return {name: copy.deepcopy(m).eval() for name, m in
-                (("behavior", self.behavior), ("state", self.state_model), ("critic", self.critic)) if m is not None}

@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import math
-import os
 import resource
 import sys
 import time
@@ -196,9 +195,3 @@ def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: f
     stats.seconds = time.perf_counter() - start
     stats.final_loss = stats.losses[-1]
     return stats
-
-
-def threads_from_env(default: int) -> int:
-    """CUGRO_TORCH_THREADS overrides the config's torch_threads (0 = torch's default)."""
-    value = os.environ.get("CUGRO_TORCH_THREADS")
-    return int(value) if value else default

@@ -68,8 +68,10 @@ class CuGROPolicy:
         overrides = {f"acting.{k}": v for k, v in acting.items() if v is not None}
         self.learner.config = self.learner.config.replace(**overrides)
 
-    def reseed(self, seed: int) -> None:
-        self.generator.manual_seed(int(seed))
+    def reseed(self, seed: int, task: int = 0) -> None:
+        """Seed the acting draws for `task`: seed + 7919 k (a prime stride, so that the tasks' draws
+        differ); `cugro evaluate` and the policy node both reseed this way, the same numbers follow."""
+        self.generator.manual_seed(int(seed) + 7919 * int(task))
 
     @property
     def acting(self):

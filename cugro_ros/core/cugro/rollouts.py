@@ -1,6 +1,6 @@
 """Small real datasets without training an agent: a scripted gait plus noise, rolled out on MuJoCo.
 
-For tests and quick benchmarks of the learner (the real datasets come from `cugro_ros.core.collect`).
+For tests and quick benchmarks of the learner (the real datasets come from `cugro_ros.runs.collect`).
 The scripted policy is an open-loop sine gait a_t = amp * sin(omega t + phase_j), one phase per
 joint, whose amplitude depends on the task's goal (so tasks differ), with Gaussian exploration
 noise. `behavior_return` is the noise-free gait's mean return and `random_return` a uniform-random

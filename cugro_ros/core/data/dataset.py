@@ -53,8 +53,3 @@ class Dataset:
     @property
     def act_dim(self) -> int:
         return self.actions.shape[1]
-
-    @property
-    def dones(self) -> np.ndarray:
-        """End of an episode's stream for return computation (terminated or truncated)."""
-        return self.terminated | self.truncated

@@ -44,7 +44,7 @@ DEFAULT_TASK_TOPIC = "/task"
 DEFAULT_TRANSITION_TOPIC = "/transition"
 DEFAULT_CHUNK_TRANSITIONS = 1000
 
-# QoS profiles as plain dicts (the core has no rclpy); the nodes' profiles in nodes/common.py.
+# QoS profiles as plain dicts (the core has no rclpy); the nodes' profiles in ros/common.py.
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}   # RMW_DURATION_INFINITE as rosbag2 writes it
 TASK_QOS = {"history": "keep_last", "depth": 1, "reliability": "reliable", "durability": "transient_local"}
 STREAM_QOS = {"history": "keep_last", "depth": 10000, "reliability": "reliable", "durability": "volatile"}

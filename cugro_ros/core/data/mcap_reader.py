@@ -9,7 +9,6 @@ checks what it reads and raises `McapFormatError` naming the file and the record
 
 from __future__ import annotations
 
-import io
 import os
 import struct
 import zlib
@@ -243,13 +242,3 @@ def _scan_records(records: np.ndarray, channel_id: int, where: str) -> np.ndarra
             out.append(at)
         at += 9 + length
     return np.array(out, dtype=np.uint64)
-
-
-def is_finished(path: str | os.PathLike) -> bool:
-    """Whether the file ends with the MCAP magic (a writer that was killed leaves it off)."""
-    with open(path, "rb") as f:
-        f.seek(0, io.SEEK_END)
-        if f.tell() < 2 * len(MAGIC):
-            return False
-        f.seek(-len(MAGIC), io.SEEK_END)
-        return f.read(len(MAGIC)) == MAGIC

@@ -23,7 +23,7 @@ from torch import Tensor, nn
 
 from cugro_ros.core.diffusion.loss import noise_prediction_loss
 from cugro_ros.core.diffusion.networks import DenseUNet, DenseUNetConfig
-from cugro_ros.core.diffusion.samplers import Solver, sample
+from cugro_ros.core.diffusion.samplers import DEFAULT_SOLVER, DEFAULT_STEPS, Solver, sample
 from cugro_ros.core.diffusion.schedule import VPSchedule
 
 NetConfig = DenseUNetConfig | Mapping[str, Any] | None
@@ -93,7 +93,7 @@ class BehaviorModel(nn.Module):
         return noise_prediction_loss(self.net, self.schedule, actions, self.condition(states, task_ids),
                                      generator, shard)
 
-    def sample(self, states: Tensor, steps: int = 15, solver: str | Solver = "dpmpp_2m",
+    def sample(self, states: Tensor, steps: int = DEFAULT_STEPS, solver: str | Solver = DEFAULT_SOLVER,
                generator: torch.Generator | None = None, num_per_state: int = 1, clip: bool = True,
                task_ids: Tensor | int | None = None) -> Tensor:
         """`num_per_state` actions per state, (B * num_per_state, action_dim); rows i*M .. i*M+M-1 belong to

@@ -249,13 +249,3 @@ class DenseUNet(nn.Module):
             cache.clear()
         cache[t] = proj
         return proj
-
-    def scalar_time_projection(self, t: float) -> Tensor:
-        """P_t(e_t) for one time, (1, sum widths). Without autograd the result is cached per t (a sampling
-        plan uses the same times on every call) and the cache is invalidated whenever a parameter of the
-        time path changes (in-place updates bump the tensor version) or is replaced."""
-        if torch.is_grad_enabled():
-            return self.time_projection(self._time_row(t))
-        cache = self._synced_time_cache()
-        proj = cache.get(t)
-        return proj if proj is not None else self._cache_time(cache, t)

@@ -36,6 +36,11 @@ from torch import Tensor
 
 from cugro_ros.core.diffusion.schedule import VPSchedule
 
+# The sampler every acting path defaults to (SfBC acts with 15 steps); the config, the behavior model
+# and the acting functions take their defaults from here.
+DEFAULT_SOLVER = "dpmpp_2m"
+DEFAULT_STEPS = 15
+
 EpsFn = Callable[[Tensor, float], Tensor]  # eps(x, t): t is one time shared by all rows of x
 
 SKIP_TYPES = ("time_uniform", "logSNR", "time_quadratic")
@@ -337,8 +342,8 @@ def sample(
     cond: Tensor | None,
     n: int,
     data_dim: int,
-    solver: str | Solver = "dpmpp_2m",
-    steps: int = 15,
+    solver: str | Solver = DEFAULT_SOLVER,
+    steps: int = DEFAULT_STEPS,
     generator: torch.Generator | None = None,
     clip: bool = True,
     skip_type: str | None = None,

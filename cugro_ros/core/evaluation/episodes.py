@@ -53,7 +53,7 @@ def evaluate_policy(policy, episodes: int, seed: int, deterministic: bool = Fals
     out: dict[str, Any] = {"tasks": [], "returns": [], "scores": [], "episode_returns": [], "seconds": []}
     for k in tasks:
         info = policy.task_info(k)
-        policy.reseed(seed + 7919 * k)   # acting draws are seeded too: the same checkpoint, the same numbers
+        policy.reseed(seed, k)   # acting draws are seeded too: the same checkpoint, the same numbers
         start = time.perf_counter()
         rets = run_episodes(policy, info["spec"], k, episodes, seed, deterministic)
         mean = float(np.mean(rets))

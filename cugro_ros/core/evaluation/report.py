@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -13,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from cugro_ros.core.evaluation.metrics import continual_metrics
+from cugro_ros.core.files import write_json_atomic
 
 RESULTS_FORMAT = "cugro-results"
 RESULTS_VERSION = 1
@@ -90,13 +90,8 @@ def results_document(methods: Mapping[str, Mapping[str, Any]], specs: Sequence[M
 
 
 def write_json(path: str | os.PathLike, doc: Mapping[str, Any]) -> Path:
-    """Write atomically (temp file + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(_clean(doc), indent=1, allow_nan=False))
-    os.replace(tmp, path)
-    return path
+    """Write atomically (temp file + rename), NaN/inf as null."""
+    return write_json_atomic(path, _clean(doc))
 
 
 def _fmt(x: float | None, width: int = 7) -> str:

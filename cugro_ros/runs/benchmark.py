@@ -28,10 +28,10 @@ from cugro_ros.core.cugro.config import CuGROConfig
 from cugro_ros.core.cugro.datasets import find_task_datasets
 from cugro_ros.core.cugro.loops import ProgressLog
 from cugro_ros.core.cugro.methods import Method
-from cugro_ros.core.cugro.trainer import ContinualTrainer
+from cugro_ros.runs.trainer import ContinualTrainer
 from cugro_ros.core.data import DatasetError
 from cugro_ros.core.evaluation.aggregate import aggregate, format_aggregate_table, plot_aggregate
-from cugro_ros.core.evaluation.continual import MethodEvaluator, dataset_summary
+from cugro_ros.runs.method_evaluation import MethodEvaluator, dataset_summary
 from cugro_ros.core.evaluation.report import format_table, plot_results, results_document, write_json
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
 
@@ -39,7 +39,7 @@ from cugro_ros.core.tasks import TaskSpec, reference_tasks
 def ensure_datasets(family: str, num_tasks: int, out_dir: Path, collect_profile: str, seed: int, jobs: int,
                     log: ProgressLog, specs: Sequence[TaskSpec] | None = None) -> list[tuple[Path, Any]]:
     """Datasets of the family's first `num_tasks` reference tasks in `out_dir`, collecting the missing ones."""
-    from cugro_ros.core.collect import collect_tasks, load_profile
+    from cugro_ros.runs.collect import collect_tasks, load_profile
 
     specs = list(specs or reference_tasks(family, num_tasks))
     out_dir.mkdir(parents=True, exist_ok=True)

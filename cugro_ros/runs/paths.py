@@ -111,27 +111,17 @@ def check_complete_checkpoint(resolved: Path, shown: str | None = None) -> Path:
         raise PathRefused(f"checkpoint '{shown}' is not a directory", "not_checkpoint")
     if resolved.name.startswith(".") or resolved.name.endswith(".partial"):
         raise PathRefused(f"checkpoint '{shown}' is a temporary or phase checkpoint, not a complete one", "unfinished")
+    # One reader of manifests (core/cugro/manifest.py, torch-free): format, version, and every file it
+    # names confined to the directory (a manifest could name a file anywhere).
+    from cugro_ros.core.cugro.manifest import CheckpointError, ManifestEscape, read_manifest
+
     try:
-        data = json.loads((resolved / "manifest.json").read_text())
-    except FileNotFoundError:
-        raise PathRefused(f"checkpoint '{shown}' has no manifest.json", "not_checkpoint") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PathRefused(f"checkpoint '{shown}': manifest.json is unreadable: {exc}", "not_checkpoint") from None
-    if not isinstance(data, dict) or data.get("format") != "cugro-checkpoint":
-        raise PathRefused(f"checkpoint '{shown}': manifest.json is not a cugro checkpoint manifest", "not_checkpoint")
+        data = read_manifest(resolved)
+    except ManifestEscape as exc:
+        raise PathRefused(f"checkpoint '{shown}' refused: {exc}", "manifest_escape") from None
+    except CheckpointError as exc:
+        raise PathRefused(f"checkpoint '{shown}': {exc}", "not_checkpoint") from None
     if data.get("kind") != "complete":
         raise PathRefused(f"checkpoint '{shown}' is of kind {data.get('kind')!r}, not a complete checkpoint",
                           "unfinished")
-    files = data.get("files")
-    if not isinstance(files, dict):
-        raise PathRefused(f"checkpoint '{shown}': manifest.json has no 'files' table", "not_checkpoint")
-    # Confining the directory is not enough: its manifest could name a file anywhere. (Imported here,
-    # like dataset_spec's reader, so that importing this module does not pull in torch.)
-    from cugro_ros.core.cugro.checkpoint import CheckpointError, manifest_file
-
-    for name, entry in files.items():
-        try:
-            manifest_file(resolved, name, entry)
-        except CheckpointError as exc:
-            raise PathRefused(f"checkpoint '{shown}' refused: {exc}", "manifest_escape") from None
     return resolved

@@ -42,7 +42,11 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from cugro_ros.core.agents import AgentLoop
-from cugro_ros.core.collect import (
+from cugro_ros.core.finite import ObservationError, check_model_input
+from cugro_ros.core.simulation import Transition
+from cugro_ros.core.tasks import TaskSpec, TaskSpecError
+from cugro_ros.ros import common
+from cugro_ros.runs.collect import (
     CollectConfig,
     ConfigError,
     Progress,
@@ -53,10 +57,6 @@ from cugro_ros.core.collect import (
     save_dataset,
     task_seed,
 )
-from cugro_ros.core.finite import ObservationError, check_model_input
-from cugro_ros.core.simulation import Transition
-from cugro_ros.core.tasks import TaskSpec, TaskSpecError
-from cugro_ros.nodes import common
 
 DONE_TOPIC = "~/done"  # std_msgs/String, JSON report of the last finished task, latched
 POLL_PERIOD_S = 0.05   # how often the executor checks on the next-task service call

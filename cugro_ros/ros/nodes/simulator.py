@@ -32,7 +32,6 @@ import math
 import sys
 import time
 from collections import Counter
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -48,10 +47,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
 
+from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.simulation import ACTION_REJECT_REASONS, ActionError, SimulationDiverged, TaskSimulator
 from cugro_ros.core.task_sequence import family_sequence, load_task_file, resolve_task_file
 from cugro_ros.core.tasks import DEFAULT_HORIZON, FAMILIES, TaskSpec, TaskSpecError
-from cugro_ros.nodes import common
+from cugro_ros.ros import common
 
 MODES = ("lockstep", "realtime")
 # Parameters that define the task sequence; changing one rebuilds it (and restarts the task).
@@ -68,10 +68,6 @@ TASK_ACK_WAIT_S = 1.0  # at most this long after settling, wait for `task` reade
 # it. The grace lets a TRANSIENT_LOCAL late joiner answer its latched replay first (no duplicate).
 RESEND_GRACE_S = 0.5
 STALL_WARN_S = 1.0  # lockstep: /diagnostics WARN once an observation waits longer than this
-
-
-class ConfigError(ValueError):
-    """A parameter value is invalid; the message names the parameter."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,18 +94,9 @@ FIELDS = tuple(f.name for f in dataclasses.fields(SimulatorConfig))
 
 def config_search_dirs() -> list[str]:
     """Where a relative `task_file` is looked up after the working directory."""
-    dirs = []
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    from cugro_ros.core.profiles import config_dirs
 
-        try:
-            dirs.append(str(Path(get_package_share_directory("cugro_ros")) / "config"))
-        except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH is not set
-            pass
-    except ImportError:  # pragma: no cover - ament_index_python ships with rclpy
-        pass
-    dirs.append(str(Path(__file__).resolve().parents[2] / "config"))  # a source checkout
-    return dirs
+    return [str(d) for d in config_dirs()]
 
 
 def build_sequence(cfg: SimulatorConfig) -> list[TaskSpec]:

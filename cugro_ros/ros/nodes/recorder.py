@@ -50,8 +50,9 @@ from std_msgs.msg import Float64MultiArray, String
 from cugro_ros.core.data.dataset_format import dataset_file_name, qos_yaml
 from cugro_ros.core.data.mcap_writer import COMPRESSIONS
 from cugro_ros.core.data.recording import Recording, RecordingConfig
+from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError, reference_tasks
-from cugro_ros.nodes import common
+from cugro_ros.ros import common
 
 _TASK, _TRANSITION, _RETURNS = 0, 1, 2
 WRITER_BATCH = 500        # the writer thread wakes for this many queued messages...
@@ -61,10 +62,6 @@ WRITER_MAX_BATCH = 20000  # and takes at most this many per step
 # reset) must both reach the file logic.
 TASK_QOS = common.ANNOUNCEMENT_QOS
 GIL_SWITCH_INTERVAL_S = 0.001  # the executor thread waits at most this long for the writer to yield
-
-
-class ConfigError(ValueError):
-    """An invalid parameter value; the message names the parameter."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,7 +16,6 @@ named after the last task.
 
 from __future__ import annotations
 
-import re
 import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -28,58 +27,13 @@ from cugro_ros.core.cugro.learner import CuGROLearner, TaskProgress, dataset_fin
 from cugro_ros.core.cugro.loops import ProgressLog, is_main_process
 from cugro_ros.core.cugro.methods import Method, get_method
 from cugro_ros.core.data import Dataset
+from cugro_ros.runs.run_dir import (checkpoint_name, completed_checkpoints, config_differences, incompatibility,
+                                    latest_checkpoint, partial_checkpoint)
 
-_COMPLETE = re.compile(r"^task_(\d+)$")
-# Settings that do not change what is learned; a resumed run may change them.
-_RESUME_FREE = {"profile", "log_every", "torch_threads", "device", "evaluation", "acting",
-                "distributed.backend", "distributed.timeout_s", "precision.acting"}
+__all__ = ["ContinualTrainer", "checkpoint_name", "completed_checkpoints", "config_differences", "latest_checkpoint"]
 
 PhaseHook = Callable[[CuGROLearner, TaskProgress, Path], None]
 TaskHook = Callable[[int, Path, CuGROLearner], None]
-
-
-def checkpoint_name(position: int) -> str:
-    return f"task_{position:02d}"
-
-
-def completed_checkpoints(out_dir: str | Path) -> dict[int, Path]:
-    """{position: path} of the complete checkpoints in a run directory."""
-    out = {}
-    root = Path(out_dir)
-    if root.is_dir():
-        for child in root.iterdir():
-            match = _COMPLETE.match(child.name)
-            if match and child.is_dir():
-                out[int(match.group(1))] = child
-    return dict(sorted(out.items()))
-
-
-def latest_checkpoint(out_dir: str | Path) -> Path:
-    """The newest complete checkpoint of a run directory (or `out_dir` itself if it is one)."""
-    root = Path(out_dir)
-    if (root / "manifest.json").is_file():
-        return root
-    done = completed_checkpoints(root)
-    if not done:
-        raise CheckpointError(f"{root} holds no complete checkpoint (task_NN/ directories)")
-    return done[max(done)]
-
-
-def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ and change what is learned (`steps` is moot where both set `epochs`)."""
-    keys = []
-    for key in sorted(set(a) | set(b)):
-        dotted = f"{prefix}{key}"
-        if dotted in _RESUME_FREE:
-            continue
-        if key == "steps" and a.get("epochs") is not None and a.get("epochs") == b.get("epochs"):
-            continue
-        va, vb = a.get(key), b.get(key)
-        if isinstance(va, dict) and isinstance(vb, dict):
-            keys += config_differences(va, vb, dotted + ".")
-        elif va != vb:
-            keys.append(dotted)
-    return keys
 
 
 class ContinualTrainer:
@@ -95,13 +49,10 @@ class ContinualTrainer:
 
     # -- resume checks --------------------------------------------------------------------------
     def _check_compatible(self, learner: CuGROLearner, path: Path, datasets: Sequence[Dataset]) -> None:
-        if learner.method.name != self.method.name:
-            raise CheckpointError(f"checkpoint {path} was trained with method '{learner.method.name}', "
-                                  f"this run uses '{self.method.name}': use another --out directory")
-        diff = config_differences(learner.config.to_dict(), self.config.to_dict())
-        if diff:
-            raise CheckpointError(f"checkpoint {path} was trained with a different config "
-                                  f"(differs in {', '.join(diff[:6])}): use another --out directory")
+        problem = incompatibility(path, learner.method.name, learner.config.to_dict(), self.method.name,
+                                  self.config.to_dict())
+        if problem:
+            raise CheckpointError(f"{problem}: use another --out directory")
         for k, record in enumerate(learner.records):
             if k < len(datasets) and dataset_fingerprint(datasets[k]) != record.fingerprint:
                 raise CheckpointError(f"checkpoint {path} learned task {k} from another dataset than "
@@ -136,7 +87,7 @@ class ContinualTrainer:
                        f"directory for all ranks)")
 
     def _partial_path(self, position: int) -> Path:
-        return self.out_dir / f"{checkpoint_name(position)}.partial"
+        return partial_checkpoint(self.out_dir, position)
 
     # -- the run ------------------------------------------------------------------------------------
     def run(self, datasets: Sequence[Dataset], on_task: TaskHook | None = None,

@@ -32,14 +32,9 @@ from cugro_ros.core.agents import config_dict as agent_config_dict
 from cugro_ros.core.data import Dataset, DatasetError
 from cugro_ros.core.data.mcap_io import dataset_file_name, dataset_info, read_dataset, write_dataset
 from cugro_ros.core.simulation import TaskSimulator
+from cugro_ros.core.profiles import ConfigError, find_profile
 from cugro_ros.core.tasks import TaskSpec
 
-PROFILE_PREFIX = "collect_"
-PROFILE_DIRS = (Path(__file__).resolve().parents[2] / "config",)
-
-
-class ConfigError(ValueError):
-    """A collection profile is invalid; the message names the file and the field."""
 
 
 @dataclass
@@ -106,28 +101,7 @@ def config_from_dict(data: Any, where: str) -> CollectConfig:
 
 def profile_path(profile: str | os.PathLike) -> Path:
     """A profile name (`cpu` -> config/collect_cpu.yaml, also the installed share/ copy) or a YAML path."""
-    path = Path(profile)
-    if path.suffix in (".yaml", ".yml") or os.sep in str(profile):
-        if not path.is_file():
-            raise ConfigError(f"collection profile file {path} does not exist")
-        return path
-    name = f"{PROFILE_PREFIX}{profile}.yaml"
-    candidates = [*PROFILE_DIRS, *_installed_config_dirs()]
-    for directory in candidates:
-        if (directory / name).is_file():
-            return directory / name
-    known = sorted({p.stem[len(PROFILE_PREFIX):] for d in candidates for p in d.glob(f"{PROFILE_PREFIX}*.yaml")})
-    raise ConfigError(f"no collection profile '{profile}' ({name}) in {[str(d) for d in candidates]}; known: {known}")
-
-
-def _installed_config_dirs() -> list[Path]:
-    """share/cugro_ros/config of the colcon/apt install, when the ament index can find one."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        return [Path(get_package_share_directory("cugro_ros")) / "config"]
-    except (ImportError, LookupError, OSError, ValueError):
-        return []
+    return find_profile("collect", profile)
 
 
 def load_profile(profile: str | os.PathLike) -> CollectConfig:
@@ -139,7 +113,7 @@ def load_profile(profile: str | os.PathLike) -> CollectConfig:
     except yaml.YAMLError as exc:
         raise ConfigError(f"collection profile {path} is not valid YAML: {exc}") from exc
     if isinstance(data, dict) and "name" not in data:
-        data = {**data, "name": path.stem.removeprefix(PROFILE_PREFIX)}
+        data = {**data, "name": path.stem.removeprefix("collect_")}
     return config_from_dict(data, where=str(path))
 
 

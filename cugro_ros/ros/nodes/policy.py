@@ -13,7 +13,7 @@ Topics (names relative, see docs/pipeline.md):
 - `checkpoint` (std_msgs/String JSON, latched, the learner's announcements): hot reload. The new
   checkpoint is loaded in a thread beside the one in service and swapped in on the executor
   between two observations; one that fails to load is reported and the old one keeps serving.
-  Paths from announcements must be complete checkpoints inside `checkpoint_roots` (nodes/paths.py);
+  Paths from announcements must be complete checkpoints inside `checkpoint_roots` (runs/paths.py);
 - `~/active` (latched JSON): the checkpoint in service, published at every switch;
 - `~/hold` (std_srvs/SetBool): true holds reloads (the newest announcement waits), false loads it:
   an evaluation can finish with the checkpoint it started with;
@@ -51,18 +51,15 @@ from std_srvs.srv import SetBool
 
 from cugro_ros.core.cugro.policy import NonFiniteActionError
 from cugro_ros.core.finite import ObservationError
+from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
-from cugro_ros.nodes import common
-from cugro_ros.nodes.paths import PathRefused, check_complete_checkpoint, complete_checkpoint
+from cugro_ros.ros import common
+from cugro_ros.runs.paths import PathRefused, check_complete_checkpoint, complete_checkpoint
 
 ACTIVE_TOPIC = "~/active"
 REJECT_REASONS = ("wrong_length", "not_finite", "overflow", "non_finite_action", "unknown_task", "no_task",
                   "no_policy")
 POLL_PERIOD_S = 0.02
-
-
-class ConfigError(ValueError):
-    """A parameter value is invalid; the message names the parameter."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,7 +84,7 @@ READ_ONLY = ("torch_threads", "publish_decision_time", "diagnostics_period_s")
 def resolve_checkpoint(path: str) -> Path:
     """A task_NN/ checkpoint, or a run directory's newest complete one; raises ConfigError."""
     from cugro_ros.core.cugro.checkpoint import CheckpointError
-    from cugro_ros.core.cugro.trainer import latest_checkpoint
+    from cugro_ros.runs.run_dir import latest_checkpoint
 
     try:
         found = latest_checkpoint(Path(path).expanduser()).resolve()
@@ -445,7 +442,7 @@ class PolicyNode(Node):
                 known = ", ".join(t.describe() for t in self.served.tasks)
                 self.head_error = f"task {spec.describe()} is not learned by {self.served.path} (it knows: {known})"
         if self.head is not None:
-            self.served.policy.reseed(self._params.seed + 7919 * self.head)
+            self.served.policy.reseed(self._params.seed, self.head)
             if self._pending_obs is not None:
                 obs, self._pending_obs = self._pending_obs, None
                 self.counts["answered_late"] += 1

@@ -1,6 +1,7 @@
-"""Learning one task at a time into a run directory: the learner node's worker process (ROS-free).
+"""Learning one task at a time into a run directory: the learner node's worker process (ROS-free),
+both halves of its protocol (`Worker` is the parent's side).
 
-    python -m cugro_ros.core.pipeline_learning      # JSON lines in on stdin, JSON lines out on stdout
+    python -m cugro_ros.runs.learn_job      # JSON lines in on stdin, JSON lines out on stdout
 
 The learner node keeps its executor free by running `learn_next_task` in this separate process
 (a Python thread doing torch work would compete with the executor for the GIL on two cores). The
@@ -31,6 +32,7 @@ import os
 import queue
 import shutil
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -245,7 +247,7 @@ def learn_next_task(req: LearnRequest, sink: ProgressSink) -> dict[str, Any]:
     from cugro_ros.core.cugro.checkpoint import CheckpointError, write_checkpoint
     from cugro_ros.core.cugro.learner import CuGROLearner, LearnerError, dataset_fingerprint
     from cugro_ros.core.cugro.methods import get_method
-    from cugro_ros.core.cugro.trainer import checkpoint_name, completed_checkpoints, config_differences
+    from cugro_ros.runs.run_dir import checkpoint_name, completed_checkpoints, incompatibility, partial_checkpoint
     from cugro_ros.core.data import DatasetError, read_dataset
 
     start = time.perf_counter()
@@ -266,11 +268,10 @@ def learn_next_task(req: LearnRequest, sink: ProgressSink) -> dict[str, Any]:
     run_dir.mkdir(parents=True, exist_ok=True)
 
     def compatible(learner: CuGROLearner, where: Path) -> None:
-        if learner.method.name != method.name:
-            raise LearnJobError(f"{where} was trained with method '{learner.method.name}', not '{method.name}'")
-        diff = config_differences(learner.config.to_dict(), config.to_dict())
-        if diff:
-            raise LearnJobError(f"{where} was trained with another config (differs in {', '.join(diff[:6])})")
+        problem = incompatibility(where, learner.method.name, learner.config.to_dict(), method.name,
+                                  config.to_dict())
+        if problem:
+            raise LearnJobError(problem)
 
     learner, progress = None, None
     done = completed_checkpoints(run_dir)
@@ -287,7 +288,7 @@ def learn_next_task(req: LearnRequest, sink: ProgressSink) -> dict[str, Any]:
                             "spec": dataset.spec.to_dict(), "same_dataset": record.fingerprint == fingerprint,
                             "num_tasks": learner.num_tasks}
         position = learner.num_tasks if learner is not None else 0
-        partial = run_dir / f"{checkpoint_name(position)}.partial"
+        partial = partial_checkpoint(run_dir, position)
         if partial.is_dir():
             try:
                 resumed, progress = CuGROLearner.from_checkpoint(partial, sink)
@@ -338,7 +339,59 @@ def learn_next_task(req: LearnRequest, sink: ProgressSink) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------------
-# The worker process
+# The parent's side: the worker process as the learner node sees it
+
+
+class Worker:
+    """Starts `python -m cugro_ros.runs.learn_job` (below): JSON lines in and out, events on a queue."""
+
+    def __init__(self, log):
+        env = dict(os.environ, CUGRO_WORKER_PARENT=str(os.getpid()), PYTHONUNBUFFERED="1")
+        env.setdefault("OMP_NUM_THREADS", "1")   # the config's torch_threads sets torch's own pool
+        self.proc = subprocess.Popen([sys.executable, "-m", "cugro_ros.runs.learn_job"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True, bufsize=1, env=env)
+        self.events: queue.Queue[dict[str, Any]] = queue.Queue()
+        self.ready = False
+        self.pid = self.proc.pid
+        self._log = log
+        threading.Thread(target=self._read, name="learner-worker-events", daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            try:
+                self.events.put(json.loads(line))
+            except json.JSONDecodeError:
+                self._log(f"worker wrote a line that is not JSON: {line[:120]!r}")
+        self.events.put({"event": "exit"})
+
+    def send(self, message: dict[str, Any]) -> bool:
+        try:
+            self.proc.stdin.write(json.dumps(message) + "\n")
+            self.proc.stdin.flush()
+            return True
+        except (BrokenPipeError, OSError, ValueError):
+            return False
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if not self.ready and self.alive:
+            self.proc.terminate()     # still importing torch: nothing to lose
+        try:
+            self.proc.stdin.close()   # EOF: the worker stops its job at the next progress point and exits
+        except OSError:
+            pass
+        try:
+            self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+# --------------------------------------------------------------------------------------------
+# The worker process itself
 
 
 def _die_with_parent() -> bool:

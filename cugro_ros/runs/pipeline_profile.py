@@ -28,19 +28,10 @@ from typing import Any
 
 import yaml
 
-NODE_SECTIONS = {            # executable -> the section path of its parameters
-    "simulator": ("simulator",),
-    "collector": ("collector",),
-    "recorder": ("recorder",),
-    "learner": ("learner",),
-    "eval_simulator": ("eval", "simulator"),
-    "policy": ("eval", "policy"),
-}
+from cugro_ros.core.profiles import ConfigError, find_profile
+from cugro_ros.runs.topology import NODE_SECTIONS
+
 SEQUENCE_KEYS = ("task_file", "family", "num_tasks", "sample_seed", "horizon")
-
-
-class ProfileError(ValueError):
-    """A pipeline profile is invalid; the message names the file and the key."""
 
 
 @dataclass
@@ -75,44 +66,49 @@ class PipelineProfile:
         return dict(values or {})
 
 
+def resolve_profile(name_or_path: str | os.PathLike) -> Path:
+    """A profile name (`quick` -> config/pipeline_quick.yaml) or a YAML path (`core.profiles`)."""
+    return find_profile("pipeline", name_or_path)
+
+
 def load_profile(path: str | os.PathLike) -> PipelineProfile:
-    """Read and check a pipeline profile; raises ProfileError naming the file and the key."""
+    """Read and check a pipeline profile; raises ConfigError naming the file and the key."""
     path = Path(path)
     if not path.is_file():
-        raise ProfileError(f"pipeline profile {path} does not exist")
+        raise ConfigError(f"pipeline profile {path} does not exist")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
-        raise ProfileError(f"{path}: not valid YAML: {exc}") from None
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):
-        raise ProfileError(f"{path}: a ROS parameter file is a mapping of node names")
+        raise ConfigError(f"{path}: a ROS parameter file is a mapping of node names")
     profile = PipelineProfile(path.resolve(), data)
     for node, keys in NODE_SECTIONS.items():
         section: Any = data
         for key in keys:
             section = section.get(key) if isinstance(section, dict) else None
         if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
-            raise ProfileError(f"{path}: missing section {'/'.join(keys)}: ros__parameters (node {node})")
+            raise ConfigError(f"{path}: missing section {'/'.join(keys)}: ros__parameters (node {node})")
     settings = data.get("pipeline", {}).get("ros__parameters", {}) if isinstance(data.get("pipeline"), dict) else {}
     known = PipelineSettings.__dataclass_fields__
     for key, value in (settings or {}).items():
         if key not in known:
-            raise ProfileError(f"{path}: unknown key 'pipeline.{key}' (known: {', '.join(known)})")
+            raise ConfigError(f"{path}: unknown key 'pipeline.{key}' (known: {', '.join(known)})")
         want = type(getattr(PipelineSettings(), key))
         if want is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         if not isinstance(value, want) or isinstance(value, bool) != (want is bool):
-            raise ProfileError(f"{path}: 'pipeline.{key}' must be a {want.__name__}, got {value!r}")
+            raise ConfigError(f"{path}: 'pipeline.{key}' must be a {want.__name__}, got {value!r}")
         setattr(profile.settings, key, value)
     if profile.settings.eval_episodes < 1:
-        raise ProfileError(f"{path}: 'pipeline.eval_episodes' must be >= 1")
+        raise ConfigError(f"{path}: 'pipeline.eval_episodes' must be >= 1")
     collect, evaluate = profile.params("simulator"), profile.params("eval_simulator")
     for key in SEQUENCE_KEYS:
         if collect.get(key) != evaluate.get(key):
-            raise ProfileError(f"{path}: simulator.{key} ({collect.get(key)!r}) and eval/simulator.{key} "
+            raise ConfigError(f"{path}: simulator.{key} ({collect.get(key)!r}) and eval/simulator.{key} "
                                f"({evaluate.get(key)!r}) differ: both simulators must run the same task sequence")
     if collect.get("mode", "lockstep") != "lockstep" or evaluate.get("mode", "lockstep") != "lockstep":
-        raise ProfileError(f"{path}: both simulators must run in lockstep mode for the pipeline")
+        raise ConfigError(f"{path}: both simulators must run in lockstep mode for the pipeline")
     return profile
 
 

@@ -26,15 +26,11 @@ with SIGINT, so every finished dataset and checkpoint is kept.
 
 from __future__ import annotations
 
-import ctypes
 import json
-import os
 import signal
-import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,10 +44,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
 
-from cugro_ros.core.pipeline import PipelineProfile, ScoreBoard, finite_or_none
-from cugro_ros.nodes import common
+from cugro_ros.core.cugro.manifest import read_manifest
+from cugro_ros.ros import common
+from cugro_ros.ros.node_processes import NodeProcess, child_env
+from cugro_ros.runs.pipeline_profile import PipelineProfile, ScoreBoard, finite_or_none
+from cugro_ros.runs.topology import NODES, ros_arguments, stop_groups
 
-ROOT = Path(__file__).resolve().parents[2]
 HISTORY_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          history=HistoryPolicy.KEEP_LAST)
 REQUEST_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
@@ -68,124 +66,11 @@ class Interrupted(Exception):
     """Ctrl-C / SIGTERM."""
 
 
-# --------------------------------------------------------------------------------------------
-# Node processes
-
-_libc_prctl = None
-try:
-    _libc_prctl = ctypes.CDLL(None, use_errno=True).prctl
-except (OSError, AttributeError):  # pragma: no cover - non-Linux
-    pass
-
-
-def _child_setup() -> None:
-    """In the child before exec: die with the coordinator (Linux PR_SET_PDEATHSIG), own process group."""
-    if _libc_prctl is not None:
-        _libc_prctl(1, int(signal.SIGTERM), 0, 0, 0)
-
-
-def executable_dir() -> Path:
-    """install/cugro_ros/lib/cugro_ros, where `ros2 run cugro_ros <exe>` finds the executables."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-
-        try:
-            found = Path(get_package_prefix("cugro_ros")) / "lib" / "cugro_ros"
-            if (found / "learner").exists():
-                return found
-        except (PackageNotFoundError, ValueError, OSError):
-            pass
-    except ImportError:  # pragma: no cover
-        pass
-    return ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros"
-
-
-def child_env() -> dict[str, str]:
-    """The coordinator's environment (loopback DDS and its domain included) after sourcing the colcon
-    install's local_setup.bash, as a shell does before `ros2 run`; the ament prefixes always set."""
-    env = dict(os.environ)
-    setup = executable_dir().parents[2] / "local_setup.bash"
-    if setup.is_file():
-        out = subprocess.run(["bash", "-c", f". '{setup}' && env -0"], env=env, capture_output=True, check=False)
-        if out.returncode == 0:
-            sourced = dict(item.split("=", 1) for item in out.stdout.decode().split("\0") if "=" in item)
-            for key in ("PYTHONPATH", "AMENT_PREFIX_PATH", "COLCON_PREFIX_PATH", "PATH", "LD_LIBRARY_PATH"):
-                if key in sourced:
-                    env[key] = sourced[key]
-    venv = Path(sys.executable).parent.parent
-    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    for prefix in (str(executable_dir().parents[1]), str(venv)):
-        if prefix not in prefixes:
-            prefixes.append(prefix)
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
-    env["PYTHONUNBUFFERED"] = "1"
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
-
-
-@dataclass
-class NodeProcess:
-    name: str
-    executable: str
-    args: list[str]
-    log: Path
-    proc: subprocess.Popen | None = None
-    stopping: bool = False
-
-    def start(self, env: dict[str, str]) -> None:
-        exe = executable_dir() / self.executable
-        if not exe.exists():
-            raise PipelineError(f"{exe} is missing: run `bash scripts/setup.sh` (colcon build) first")
-        self.log.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.log, "w") as out:
-            out.write(f"$ {exe} {' '.join(self.args)}\n")
-            out.flush()
-            self.proc = subprocess.Popen([str(exe), *self.args], stdout=out, stderr=subprocess.STDOUT, env=env,
-                                         start_new_session=True, preexec_fn=_child_setup)
-
-    @property
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def interrupt(self) -> None:
-        if self.alive:
-            self.stopping = True
-            self.proc.send_signal(signal.SIGINT)
-
-    def wait(self, timeout_s: float) -> int | None:
-        if self.proc is None:
-            return None
-        try:
-            return self.proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            return self.proc.wait()
-
-    def tail(self, lines: int = 15) -> str:
-        try:
-            return "\n".join(self.log.read_text(errors="replace").splitlines()[-lines:])
-        except OSError:
-            return ""
-
-
 def node_processes(profile: PipelineProfile, run: Path) -> dict[str, NodeProcess]:
-    params = str(profile.path)
-    ckpt, data, logs = run / "checkpoints", run / "datasets", run / "logs"
-
-    def p(*items: str) -> list[str]:
-        return [x for item in items for x in ("-p", item)]
-
-    specs = {
-        "learner": ("learner", ["--ros-args", "--params-file", params,
-                                *p(f"checkpoint_dir:={ckpt}", f"dataset_roots:=['{data}']")]),
-        "policy": ("policy", ["--ros-args", "-r", "__ns:=/eval", "-r", "checkpoint:=/checkpoint",
-                              "--params-file", params, *p(f"checkpoint_roots:=['{ckpt}']")]),
-        "eval_simulator": ("simulator", ["--ros-args", "-r", "__ns:=/eval", "--params-file", params]),
-        "recorder": ("recorder", ["--ros-args", "--params-file", params, *p(f"output_dir:={data}")]),
-        "simulator": ("simulator", ["--ros-args", "--params-file", params]),
-        "collector": ("collector", ["--ros-args", "--params-file", params]),
-    }
-    return {name: NodeProcess(name, exe, args, logs / f"{name}.log") for name, (exe, args) in specs.items()}
+    """The topology's nodes (runs/topology.py) with the profile and this run's directories."""
+    dirs = {"checkpoints": str(run / "checkpoints"), "datasets": str(run / "datasets")}
+    return {node.key: NodeProcess(node.key, node.executable, ros_arguments(node, str(profile.path), dirs),
+                                  run / "logs" / f"{node.key}.log") for node in NODES}
 
 
 # --------------------------------------------------------------------------------------------
@@ -401,13 +286,19 @@ class PipelineRun(Node):
     # ---------------------------------------------------------------------------------------
     # The sequence
 
+    def _start(self, name: str, env: dict[str, str]) -> None:
+        try:
+            self.processes[name].start(env)
+        except FileNotFoundError as exc:
+            raise PipelineError(str(exc)) from None
+        self.event("started", node=name, pid=self.processes[name].proc.pid)
+
     def start_nodes(self) -> None:
         env = child_env()
-        for name in ("learner", "policy", "eval_simulator", "recorder", "simulator"):
-            self.processes[name].start(env)
-            self.event("started", node=name, pid=self.processes[name].proc.pid)
-        self.print(f"[{self.clock()}] started learner, policy, eval simulator, recorder, simulator "
-                   f"(logs in {self.run_dir / 'logs'})")
+        first = [n.key for n in NODES if not n.starts_last]
+        for name in first:
+            self._start(name, env)
+        self.print(f"[{self.clock()}] started {', '.join(first)} (logs in {self.run_dir / 'logs'})")
         timeout = self.settings.node_start_timeout_s
         for client in (self.pause_client, self.hold_client, self.sim_params, self.policy_params):
             self.wait_for(client.service_is_ready, f"the service {client.srv_name}", timeout)
@@ -415,8 +306,9 @@ class PipelineRun(Node):
         # The recorder must hear the first transition; the learner only needs to be up (announcements are latched).
         self.wait_for(lambda: self.count_subscribers("/transition") >= 1 and bool(self.learner_progress),
                       "the recorder and the learner", timeout)
-        self.processes["collector"].start(env)
-        self.event("started", node="collector", pid=self.processes["collector"].proc.pid)
+        for node in NODES:
+            if node.starts_last:
+                self._start(node.key, env)
         self.print(f"[{self.clock()}] nodes ready; collector started")
 
     def run(self) -> None:
@@ -429,7 +321,7 @@ class PipelineRun(Node):
     def evaluate(self, position: int, announcement: dict[str, Any]) -> None:
         """Row `position`: every task j <= position through /eval/simulator and /eval/policy."""
         path = str(announcement["path"])
-        manifest = json.loads((Path(path) / "manifest.json").read_text())
+        manifest = read_manifest(path)
         references = [(float(t["random_return"]), float(t["behavior_return"])) for t in manifest["tasks"]]
 
         def active() -> str:
@@ -481,7 +373,7 @@ class PipelineRun(Node):
         if not self.board.rows:
             return None
         last = max(self.board.rows)
-        manifest = json.loads((Path(self.board.rows[last]["checkpoint"]) / "manifest.json").read_text())
+        manifest = read_manifest(self.board.rows[last]["checkpoint"])
         specs = [t["spec"] for t in manifest["tasks"]]
         datasets = [{"task": d.get("task_spec"), "path": d.get("path"), "transitions": d.get("transitions"),
                      "behavior_return": d.get("behavior_return"), "random_return": d.get("random_return")}
@@ -514,8 +406,8 @@ class PipelineRun(Node):
     def stop_nodes(self) -> None:
         """SIGINT in order: producers, then the recorder (it finishes its file), then the rest."""
         timeout = self.settings.stop_timeout_s
-        for group in (("collector", "simulator"), ("recorder",), ("learner", "policy", "eval_simulator")):
-            procs = [self.processes[name] for name in group]
+        for group in stop_groups():
+            procs = [self.processes[node.key] for node in group]
             for proc in procs:
                 proc.interrupt()
             for proc in procs:
@@ -526,3 +418,43 @@ class PipelineRun(Node):
     def destroy_node(self) -> None:
         self.executor_.shutdown()
         super().destroy_node()
+
+
+def run_pipeline(profile: PipelineProfile, run_dir: Path, num_tasks: int,
+                 method: str) -> tuple[int, list[Path], str]:
+    """`cugro pipeline` once the profile is read: init rclpy, run the coordinator until every task is
+    learned and evaluated (or Ctrl-C / an error), write the results, stop the nodes, shut down.
+    Returns (exit code, files written, wall time as shown).
+    Call `env.isolate_ros_env()` before rclpy is first imported."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = PipelineRun(profile, run_dir, num_tasks, method, print_fn=lambda text: print(text, flush=True))
+
+    def on_signal(signum, frame) -> None:
+        if node.stop_requested:   # a second Ctrl-C: stop waiting for the nodes
+            raise KeyboardInterrupt
+        node.stop_requested = True
+        print("\ncugro pipeline: stopping (finished datasets and checkpoints are kept) ...", flush=True)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    code = 0
+    try:
+        node.run()
+        print(f"[{node.clock()}] all {num_tasks} tasks learned and evaluated over topics", flush=True)
+    except Interrupted:
+        code = 130
+    except PipelineError as exc:
+        print(f"cugro pipeline: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        try:
+            written = node.write_results()
+            node.stop_nodes()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            node.destroy_node()
+            rclpy.try_shutdown()
+    return code, written, node.clock()

@@ -28,7 +28,7 @@ Outputs: `checkpoint` (std_msgs/String JSON, latched: path, position, tasks...),
 policy node keeps serving the previous one.
 
 Paths that arrive in messages must lie inside `dataset_roots` and be finished dataset files
-(nodes/paths.py); refusals are logged and counted by reason.
+(runs/paths.py); refusals are logged and counted by reason.
 """
 
 from __future__ import annotations
@@ -37,10 +37,8 @@ import dataclasses
 import json
 import os
 import queue
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections import Counter, deque
 from pathlib import Path
@@ -55,10 +53,14 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from cugro_ros.core.pipeline_learning import LearnJobError, load_learning_config
+from cugro_ros.core.cugro.manifest import CheckpointError, read_manifest
+from cugro_ros.core.files import write_json_atomic
+from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
-from cugro_ros.nodes import common
-from cugro_ros.nodes.paths import REASONS, PathRefused, dataset_spec, finished_dataset
+from cugro_ros.ros import common
+from cugro_ros.runs.learn_job import LearnJobError, Worker, load_learning_config
+from cugro_ros.runs.paths import REASONS, PathRefused, dataset_spec, finished_dataset
+from cugro_ros.runs.run_dir import completed_checkpoints, incompatibility, stored_run
 
 MODES = ("datasets", "stream")
 LEARN_TOPIC = "~/learn"
@@ -68,10 +70,6 @@ LEDGER_FORMAT = "cugro-learner-state"
 POLL_PERIOD_S = 0.05
 REQUEST_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST)
-
-
-class ConfigError(ValueError):
-    """A parameter value is invalid; the message names the parameter."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,38 +104,21 @@ LEARNING_PARAMS = ("method", "config", "config_overrides", "checkpoint_dir", "se
 
 
 def parse_overrides(items: tuple[str, ...]) -> dict[str, Any]:
-    from cugro_ros.core.cugro.config import ConfigError as CuGROConfigError
     from cugro_ros.core.cugro.config import parse_override
 
     out = {}
     for item in items:
         try:
             key, value = parse_override(item)
-        except CuGROConfigError as exc:
+        except ConfigError as exc:
             raise ConfigError(f"config_overrides: {exc}") from None
         out[key] = value
     return out
 
 
-def stored_run(run_dir: Path) -> tuple[str, dict[str, Any]] | None:
-    """(method, config dict) of the run directory's newest complete checkpoint, None if it has none."""
-    from cugro_ros.core.cugro.trainer import completed_checkpoints
-
-    done = completed_checkpoints(run_dir)
-    if not done:
-        return None
-    path = done[max(done)] / "manifest.json"
-    try:
-        manifest = json.loads(path.read_text())
-        return str(manifest["method"]), dict(manifest["config"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(f"checkpoint_dir: {path} is unreadable: {exc}") from None
-
-
 def check_params(p: LearnerParams) -> dict[str, Any]:
     """Validate the parameters as a whole; the reason names the parameter. Returns the resolved learning setup."""
     from cugro_ros.core.cugro.methods import get_method
-    from cugro_ros.core.cugro.trainer import config_differences
 
     if p.mode not in MODES:
         raise ConfigError(f"mode must be one of {list(MODES)}, got '{p.mode}'")
@@ -164,78 +145,19 @@ def check_params(p: LearnerParams) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(f"checkpoint_dir '{p.checkpoint_dir}' is not a writable directory: "
                           f"{exc.strerror or exc}") from None
-    stored = stored_run(p.run_dir)
+    try:
+        stored = stored_run(p.run_dir)
+    except CheckpointError as exc:
+        raise ConfigError(f"checkpoint_dir: {exc}") from None
     if stored is not None:
-        if stored[0] != method.name:
-            raise ConfigError(f"checkpoint_dir '{p.checkpoint_dir}' holds checkpoints of method '{stored[0]}', "
-                              f"not '{method.name}': use another checkpoint_dir")
-        diff = config_differences(stored[1], config.to_dict())
-        if diff:
-            raise ConfigError(f"checkpoint_dir '{p.checkpoint_dir}' holds checkpoints trained with another config "
-                              f"(differs in {', '.join(diff[:6])}): use another checkpoint_dir")
+        problem = incompatibility(f"checkpoint_dir '{p.checkpoint_dir}'", *stored, method.name, config.to_dict())
+        if problem:
+            raise ConfigError(f"{problem}: use another checkpoint_dir")
     if not any(r for r in p.dataset_roots):
         raise ConfigError("dataset_roots must name at least one directory")
     if not 0.01 <= p.stream_idle_timeout_s <= 3600.0:
         raise ConfigError(f"stream_idle_timeout_s must be in [0.01, 3600], got {p.stream_idle_timeout_s}")
     return {"method": method.name, "config": config, "overrides": overrides}
-
-
-def _write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True))
-    os.replace(tmp, path)
-
-
-# --------------------------------------------------------------------------------------------
-# The worker process
-
-
-class Worker:
-    """`python -m cugro_ros.core.pipeline_learning`: JSON lines in and out, events on a queue."""
-
-    def __init__(self, log):
-        env = dict(os.environ, CUGRO_WORKER_PARENT=str(os.getpid()), PYTHONUNBUFFERED="1")
-        env.setdefault("OMP_NUM_THREADS", "1")   # the config's torch_threads sets torch's own pool
-        self.proc = subprocess.Popen([sys.executable, "-m", "cugro_ros.core.pipeline_learning"], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True, bufsize=1, env=env)
-        self.events: queue.Queue[dict[str, Any]] = queue.Queue()
-        self.ready = False
-        self.pid = self.proc.pid
-        self._log = log
-        threading.Thread(target=self._read, name="learner-worker-events", daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            try:
-                self.events.put(json.loads(line))
-            except json.JSONDecodeError:
-                self._log(f"worker wrote a line that is not JSON: {line[:120]!r}")
-        self.events.put({"event": "exit"})
-
-    def send(self, message: dict[str, Any]) -> bool:
-        try:
-            self.proc.stdin.write(json.dumps(message) + "\n")
-            self.proc.stdin.flush()
-            return True
-        except (BrokenPipeError, OSError, ValueError):
-            return False
-
-    @property
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, timeout_s: float = 10.0) -> None:
-        if not self.ready and self.alive:
-            self.proc.terminate()     # still importing torch: nothing to lose
-        try:
-            self.proc.stdin.close()   # EOF: the worker stops its job at the next progress point and exits
-        except OSError:
-            pass
-        try:
-            self.proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
 
 
 # --------------------------------------------------------------------------------------------
@@ -376,7 +298,6 @@ class LearnerNode(Node):
 
     def _load_ledger(self) -> None:
         """Learned tasks and the queue from the ledger, reconciled with the checkpoints on disk."""
-        from cugro_ros.core.cugro.trainer import completed_checkpoints
 
         learned, pending = [], []
         if self.ledger_path.is_file():
@@ -391,7 +312,7 @@ class LearnerNode(Node):
         tasks: list[dict[str, Any]] = []
         if done:
             try:
-                tasks = json.loads((done[max(done)] / "manifest.json").read_text())["tasks"]
+                tasks = read_manifest(done[max(done)])["tasks"]
             except (OSError, ValueError, KeyError) as exc:
                 self.get_logger().error(f"cannot read {done[max(done)]}/manifest.json: {exc}")
         # The checkpoints are the truth: one learned entry per task they know.
@@ -407,7 +328,7 @@ class LearnerNode(Node):
 
     def _save_ledger(self) -> None:
         try:
-            _write_json_atomic(self.ledger_path, {"format": LEDGER_FORMAT, "version": 1, "learned": self.learned,
+            write_json_atomic(self.ledger_path, {"format": LEDGER_FORMAT, "version": 1, "learned": self.learned,
                                                   "pending": self.pending})
         except OSError as exc:
             self._error(f"cannot write {self.ledger_path}: {exc}")

@@ -1,1 +1,0 @@
-"""Thin rclpy nodes: they translate between topics/parameters and `cugro_ros.core`."""
