@@ -15,4 +15,5 @@ COMMAND_MODULES = [
     "benchmark_continual",
     "results_summary",
     "pipeline",
+    "pump_turbine",
 ]

@@ -179,6 +179,8 @@ class TaskFamily:
     reference: tuple[dict[str, Any], ...]
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     doc: str = ""
+    params_to_env: bool = False                      # the task params are the env's constructor arguments
+    register: Callable[[], None] | None = None       # registers env_id with gymnasium (non-MuJoCo envs)
 
     def spec(self, index: int, params: dict[str, Any], horizon: int = DEFAULT_HORIZON) -> TaskSpec:
         return TaskSpec(self.name, index, dict(params), horizon)
@@ -219,6 +221,12 @@ def _ant_dir_reward(action: np.ndarray, info: dict, env_reward: float, params: d
 
 def _env_reward(action: np.ndarray, info: dict, env_reward: float, params: dict) -> float:
     return float(env_reward)
+
+
+def _register_pump_turbine() -> None:
+    from cugro_ros.core.pump_turbine.env import register_envs
+
+    register_envs()
 
 
 # Walker2d-v5 model sizes: 8 bodies (incl. world), 9 dofs, 8 geoms.
@@ -269,6 +277,15 @@ FAMILIES: dict[str, TaskFamily] = {
             tuple({"goal_direction": g} for g in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi, 0.25 * math.pi)),
             env_kwargs={"include_cfrc_ext_in_observation": False},
             doc="walk in a goal direction (radians)",
+        ),
+        TaskFamily(
+            # seed 002's blow-out plant, continuous air supply (Eqs. 44-45, reward Eq. 48); the tasks are
+            # guide-vane openings: the thesis's closed vanes (g_min) and its Table 20 openings
+            "pump_turbine", "PumpTurbine-Continuous-v0", (ScalarParam("guide_vane", 0.001, 0.034),),
+            _env_reward, tuple({"guide_vane": g} for g in (0.001, 0.006, 0.014, 0.034)),
+            doc="blow the water out of a pump-turbine housing and hold it between h_crit and h_blow-out "
+                "(guide-vane opening in m; 121 samples of 1 s)",
+            params_to_env=True, register=_register_pump_turbine,
         ),
     )
 }
@@ -346,7 +363,10 @@ def make_env(spec: TaskSpec, **kwargs: Any) -> gym.Env:
     """
     validate_spec(spec)
     family = get_family(spec.family)
-    env = gym.make(spec.env_id, max_episode_steps=spec.horizon, **{**family.env_kwargs, **kwargs})
+    if family.register is not None:
+        family.register()
+    params = dict(spec.params) if family.params_to_env else {}
+    env = gym.make(spec.env_id, max_episode_steps=spec.horizon, **{**family.env_kwargs, **params, **kwargs})
     if spec.family == "walker_params":
         _apply_walker_params(env, spec.params)
     return TaskRewardWrapper(env, spec)

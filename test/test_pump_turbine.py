@@ -1,0 +1,120 @@
+"""The pump-turbine blow-out plant (seed 002): spaces and reward as the thesis writes them, the
+calibration against its Table 6, the controllers, the task family, and bad input refused."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from cugro_ros.cli import main as cugro_main
+from cugro_ros.core.pump_turbine import ENV_IDS, PlantError, PlantParams, PumpTurbineEnv
+from cugro_ros.core.pump_turbine.calibration import TARGETS, calibrate
+from cugro_ros.core.pump_turbine.controllers import PID, Hysteresis, _Batch, episode_returns
+from cugro_ros.core.pump_turbine.plant import reward
+
+
+def test_the_calibrated_plant_gives_table_6_within_one_percent():
+    result = calibrate(PlantParams())
+    for key, target in TARGETS.items():
+        assert abs(result["returns"][key] - target) <= 0.01 * abs(target), (key, result["returns"])
+    assert result["returns"]["hysteresis_return"] > result["returns"]["pid_return"]   # as in the thesis
+
+
+@pytest.mark.parametrize("variant,obs_high,action", [
+    ("discrete", [0.807, 100.0], None),
+    ("continuous", [0.807, 0.807], [100.0]),
+    ("extended", [0.807, 0.807, 0.034], [100.0, 0.034]),
+])
+def test_spaces_are_eqs_42_to_47(variant, obs_high, action):
+    env = gym.make(ENV_IDS[variant])
+    np.testing.assert_allclose(env.observation_space.high, obs_high, rtol=1e-6)
+    if action is None:
+        assert env.action_space.n == 2
+    else:
+        np.testing.assert_allclose(env.action_space.high, action, rtol=1e-6)
+        assert np.all(env.action_space.low == 0)
+    obs, _ = env.reset(seed=0)
+    assert obs[0] == pytest.approx(0.767) and obs.shape == env.observation_space.shape
+
+
+def test_reward_is_eq_48_with_the_air_as_a_fraction():
+    p = PlantParams()
+    h = np.array([0.7, 0.639, 0.5, 0.2, 0.1])
+    np.testing.assert_allclose(reward(p, h, np.zeros(5), np.zeros(5)), [-0.7, -0.639, 1.0, 1.0, -1.0])
+    assert reward(p, np.array([0.5]), np.array([0.3]), np.array([1.0]))[0] == pytest.approx(1.0 - 0.7 - 0.3)
+
+
+def test_an_episode_is_121_samples_and_the_env_matches_the_vectorised_search():
+    env = PumpTurbineEnv("discrete")
+    controller = Hysteresis(on=0.455, off=0.24)
+    obs, _ = env.reset()
+    total, steps, truncated = 0.0, 0, False
+    while not truncated:
+        obs, r, terminated, truncated, _ = env.step(controller.act(obs))
+        assert not terminated
+        total, steps = total + r, steps + 1
+    assert steps == 121
+    batch = _Batch(Hysteresis, on=[0.455], off=[0.24])
+    assert total == pytest.approx(float(episode_returns(env.params, batch)[0]), abs=1e-9)
+    env = PumpTurbineEnv("continuous")
+    pid, state = PID(0.33, 996.0, 0.0, 0.02), {}
+    obs, _ = env.reset()
+    total = 0.0
+    for _ in range(121):
+        obs, r, _, truncated, _ = env.step(pid.act(obs, state))
+        total += r
+    assert truncated
+    assert total == pytest.approx(float(episode_returns(env.params, _Batch(PID, setpoint=[0.33], kp=[996.0], ki=[0.0],
+                                                                           kd=[0.02]))[0]), abs=1e-3)
+
+
+def test_bad_actions_and_parameters_are_refused_with_their_reason():
+    env = PumpTurbineEnv("continuous")
+    env.reset()
+    for bad in ([np.nan], [1.0, 2.0], [np.inf]):
+        with pytest.raises(ValueError, match="finite number"):
+            env.step(bad)
+    disc = PumpTurbineEnv("discrete")
+    disc.reset()
+    with pytest.raises(ValueError, match="0 or 1"):
+        disc.step(2)
+    with pytest.raises(PlantError, match="guide_vane=0.5: the opening must be in"):
+        PumpTurbineEnv(guide_vane=0.5)
+    with pytest.raises(PlantError, match="h_init=-0.1"):
+        PlantParams(h_init=-0.1)
+    with pytest.raises(PlantError, match="pressure_bar=0.5: compressed air must be above atmospheric"):
+        PlantParams(pressure_bar=0.5)
+    with pytest.raises(PlantError, match="must be a finite number"):
+        PlantParams(r_air=float("nan"))
+
+
+def test_the_family_runs_in_the_simulator_and_refuses_what_the_mujoco_families_refuse():
+    from cugro_ros.core.simulation import ActionError, TaskSimulator
+    from cugro_ros.core.tasks import reference_tasks
+
+    specs = reference_tasks("pump_turbine")
+    assert [s.params["guide_vane"] for s in specs] == [0.001, 0.006, 0.014, 0.034]
+    sim = TaskSimulator(specs[2], seed=0)
+    assert (sim.layout.obs_dim, sim.layout.act_dim) == (2, 1)
+    t = sim.step(np.array([50.0]))
+    assert np.isfinite(t.reward)
+    for bad in (np.array([np.nan]), np.array([1.0, 2.0]), np.array([150.0])):
+        with pytest.raises(ActionError):
+            sim.check_action(bad)
+    # a wider opening leaks more: holding the level costs more air, the best returns drop
+    wide = calibrate(PlantParams(guide_vane=0.034))["returns"]
+    assert wide["hysteresis_return"] < TARGETS["hysteresis_return"]
+
+
+def test_the_command_prints_the_three_returns_as_its_last_line(capsys):
+    assert cugro_main(["pump-turbine", "calibrate"]) == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(last) == set(TARGETS)
+    assert all(abs(last[k] - TARGETS[k]) <= 0.01 * abs(TARGETS[k]) for k in TARGETS)
+    assert cugro_main(["pump-turbine", "calibrate", "--set", "guide_vane=0.5"]) == 2
+    assert "guide_vane=0.5" in capsys.readouterr().err
+    assert cugro_main(["tasks", "pump_turbine"]) == 0
+    assert "PumpTurbine-Continuous-v0" in capsys.readouterr().out
