@@ -118,3 +118,20 @@ def test_the_command_prints_the_three_returns_as_its_last_line(capsys):
     assert "guide_vane=0.5" in capsys.readouterr().err
     assert cugro_main(["tasks", "pump_turbine"]) == 0
     assert "PumpTurbine-Continuous-v0" in capsys.readouterr().out
+
+
+def test_the_pid_controller_collects_a_dataset_and_is_refused_elsewhere(tmp_path, capsys):
+    from cugro_ros.core.data import read_dataset
+
+    out = tmp_path / "pid"
+    assert cugro_main(["collect", "--family", "pump_turbine", "--tasks", "1", "--profile", "test", "--agent", "pid",
+                       "--steps", "363", "--warmup-steps", "0", "--out", str(out)]) == 0
+    ds = read_dataset(sorted(out.glob("*.mcap")))
+    assert len(ds) == 363 and ds.metadata.get("agent", "pid") == "pid"
+    # deterministic acting is the calibrated PID itself: its return at g_min is the calibration's
+    assert ds.behavior_return == pytest.approx(calibrate(PlantParams())["returns"]["pid_return"], abs=1.0)
+    assert np.all((ds.actions >= 0) & (ds.actions <= 100))
+    capsys.readouterr()
+    assert cugro_main(["collect", "--family", "halfcheetah_vel", "--tasks", "1", "--profile", "test", "--agent", "pid",
+                       "--out", str(tmp_path / "no")]) == 2
+    assert "agent 'pid' controls the pump_turbine family only" in capsys.readouterr().err

@@ -32,8 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "torch thread each)")
     parser.add_argument("--steps", type=int, default=None, help="override the profile's steps per task")
     parser.add_argument("--warmup-steps", type=int, default=None, help="override the profile's warm-up steps")
-    parser.add_argument("--agent", choices=["auto", "sac", "td3"], default=None,
-                        help="override the agent (auto: td3 for halfcheetah_vel, sac otherwise)")
+    parser.add_argument("--agent", choices=["auto", "sac", "td3", "pid"], default=None,
+                        help="override the agent (auto: td3 for halfcheetah_vel, sac otherwise; pid: the "
+                        "pump-turbine's calibrated controller with exploration noise)")
     parser.add_argument("--transport", choices=["inprocess", "ros"], default="inprocess",
                         help="inprocess: step the env here; ros: run the simulator and collector nodes "
                         "(install/cugro_ros/lib/cugro_ros, source install/setup.bash first) over topics")
@@ -54,7 +55,9 @@ def run(args: argparse.Namespace) -> int:
             specs = family.sample(args.tasks, args.sample_seed, args.horizon)
         config = load_profile(args.profile).replace(steps=args.steps, warmup_steps=args.warmup_steps,
                                                     agent=args.agent)
-    except (ConfigError, TaskSpecError) as exc:
+        for spec in specs:
+            config.agent_setup(spec.family)        # an agent made for another family is refused here
+    except (ConfigError, TaskSpecError, ValueError) as exc:
         print(f"cugro collect: {exc}", file=sys.stderr)
         return 2
     print(f"collecting {len(specs)} {family.name} task(s), profile '{config.name}': {config.steps} steps each "

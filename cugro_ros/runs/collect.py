@@ -27,7 +27,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from cugro_ros.core.agents import AgentLoop, make_agent, make_config, resolve_agent
+from cugro_ros.core.agents import AGENTS, AgentLoop, make_agent, make_config, resolve_agent
 from cugro_ros.core.agents import config_dict as agent_config_dict
 from cugro_ros.core.data import Dataset, DatasetError
 from cugro_ros.core.data.mcap_io import dataset_file_name, dataset_info, read_dataset, write_dataset
@@ -47,6 +47,7 @@ class CollectConfig:
     eval_seed: int = 1_000_000     # episode e of the evaluation is reset with eval_seed + e
     sac: dict[str, Any] = field(default_factory=dict)  # SACConfig overrides
     td3: dict[str, Any] = field(default_factory=dict)  # TD3Config overrides
+    pid: dict[str, Any] = field(default_factory=dict)  # PIDAgentConfig overrides (pump_turbine only)
     name: str = "custom"           # profile name, recorded in the metadata
 
     def validate(self, where: str = "collect config") -> CollectConfig:
@@ -63,9 +64,9 @@ class CollectConfig:
             raise ConfigError(f"{where}: 'eval_episodes' must be >= 1, got {self.eval_episodes}")
         if not isinstance(self.name, str):
             raise ConfigError(f"{where}: 'name' must be a string, got {self.name!r}")
-        if self.agent != "auto" and self.agent not in ("sac", "td3"):
-            raise ConfigError(f"{where}: 'agent' must be auto, sac or td3, got {self.agent!r}")
-        for kind in ("sac", "td3"):
+        if self.agent != "auto" and self.agent not in AGENTS:
+            raise ConfigError(f"{where}: 'agent' must be auto or one of {sorted(AGENTS)}, got {self.agent!r}")
+        for kind in AGENTS:
             if not isinstance(getattr(self, kind), dict):
                 raise ConfigError(f"{where}: '{kind}' must be a mapping of hyperparameters")
             try:
@@ -95,7 +96,7 @@ def config_from_dict(data: Any, where: str) -> CollectConfig:
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"{where}: unknown field(s) {unknown}; known: {sorted(known)}")
-    data = {k: ({} if k in ("sac", "td3") and v is None else v) for k, v in data.items()}  # `sac:` left empty
+    data = {k: ({} if k in AGENTS and v is None else v) for k, v in data.items()}  # `sac:` left empty
     return CollectConfig(**data).validate(where)
 
 

@@ -1,19 +1,24 @@
-"""Off-policy agents that collect the behavior data (appendix B): SAC (Table 3) and TD3 (Table 4)."""
+"""Agents that collect the behavior data: SAC (appendix B, Table 3), TD3 (Table 4), and the
+pump-turbine PID controller (seed 002) as a fixed behaviour policy."""
 
 from __future__ import annotations
 
 from dataclasses import asdict, fields
 from typing import Any
 
+from cugro_ros.core.agents.controller import PIDAgent, PIDAgentConfig
 from cugro_ros.core.agents.loop import Agent, AgentLoop, LoopStats
 from cugro_ros.core.agents.replay import Batch, ReplayBuffer
 from cugro_ros.core.agents.sac import SAC, SACConfig
 from cugro_ros.core.agents.td3 import TD3, TD3Config
 
-AGENTS: dict[str, tuple[type, type]] = {"sac": (SAC, SACConfig), "td3": (TD3, TD3Config)}
+AGENTS: dict[str, tuple[type, type]] = {"sac": (SAC, SACConfig), "td3": (TD3, TD3Config),
+                                        "pid": (PIDAgent, PIDAgentConfig)}
 
 # The paper's choice per domain: TD3 for HalfCheetah-Vel ("more stable"), SAC for the others.
 DEFAULT_AGENT = {"halfcheetah_vel": "td3"}
+# Fixed controllers are made for one plant.
+FAMILY_ONLY = {"pid": "pump_turbine"}
 
 
 def default_agent(family: str) -> str:
@@ -25,6 +30,8 @@ def resolve_agent(kind: str, family: str) -> str:
     kind = default_agent(family) if kind == "auto" else kind
     if kind not in AGENTS:
         raise ValueError(f"unknown agent '{kind}'; known: auto, {', '.join(sorted(AGENTS))}")
+    if kind in FAMILY_ONLY and family != FAMILY_ONLY[kind]:
+        raise ValueError(f"agent '{kind}' controls the {FAMILY_ONLY[kind]} family only, not {family}")
     return kind
 
 

@@ -41,7 +41,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from cugro_ros.core.agents import AgentLoop
+from cugro_ros.core.agents import AGENTS, AgentLoop
 from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.simulation import Transition
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
@@ -89,8 +89,8 @@ FIELDS = tuple(f.name for f in dataclasses.fields(CollectorParams))
 
 def resolve_config(p: CollectorParams) -> CollectConfig:
     """The collection profile with the node's overrides; raises ConfigError naming the parameter."""
-    if p.agent not in ("", "auto", "sac", "td3"):
-        raise ConfigError(f"agent must be '', auto, sac or td3, got '{p.agent}'")
+    if p.agent not in ("", "auto", *AGENTS):
+        raise ConfigError(f"agent must be '', auto or one of {sorted(AGENTS)}, got '{p.agent}'")
     if p.steps_per_task < 0:
         raise ConfigError(f"steps_per_task must be >= 0 (0: the profile's), got {p.steps_per_task}")
     if p.warmup_steps < -1:
@@ -181,7 +181,8 @@ class CollectorNode(Node):
         docs = {
             "profile": "collection profile: a name (config/collect_<name>.yaml: test, demo, cpu, paper) or a YAML "
                        "path" + later,
-            "agent": "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac or td3" + later,
+            "agent": "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac, td3, or pid "
+                     "(pump_turbine: the calibrated controller with exploration noise)" + later,
             "steps_per_task": "env steps (= dataset size) per task; 0: the profile's" + later,
             "warmup_steps": "uniform-random steps before updates start; -1: the profile's" + later,
             "seed": "base seed: the agent of task k is seeded with seed + 100000 k; give the simulator the same "

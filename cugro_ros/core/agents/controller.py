@@ -1,0 +1,57 @@
+"""A classical controller as the behaviour policy of a collection: the pump-turbine PID (seed 002).
+
+It does not learn (`update` does nothing): the dataset is the calibrated controller's closed loop
+with Gaussian exploration noise on its air command, which is what offline RL needs from a fixed
+controller (its own actions alone would cover one trajectory). Deterministic acting (the
+collection's behaviour return) is the controller itself.
+
+The controller is the best PID of core/pump_turbine/calibration.py, which has no integral term, so
+it needs no state between steps: e = h_t - setpoint, u = kp e + kd (h_t - h_{t-1}) / dt.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PIDAgentConfig:
+    # The best PID of the calibrated plant (`cugro pump-turbine calibrate`), to full precision: the
+    # optimum is sharp (setpoint 0.3308 instead of 0.33076 returns 89.8 instead of 92.7).
+    setpoint: float = 0.3307599757619031     # m
+    kp: float = 996.0974749983444            # 1/m
+    kd: float = 0.01996889882837418          # s/m
+    sample_time: float = 1.0        # s, the plant's
+    noise_std: float = 10.0         # % air, exploration noise while collecting
+    batch_size: int = 1             # the loop samples its buffer for `update`, which ignores it
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.setpoint and self.sample_time > 0 and self.noise_std >= 0 and self.batch_size >= 1):
+            raise ValueError(f"pid: setpoint >= 0, sample_time > 0, noise_std >= 0, batch_size >= 1 needed, got {self}")
+
+
+class PIDAgent:
+    kind = "pid"
+
+    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config: PIDAgentConfig | None = None,
+                 seed: int = 0):
+        if (obs_dim, act_dim) != (2, 1):
+            raise ValueError(f"the pid agent controls the pump-turbine plant (observation (h_t, h_t-1), one air "
+                             f"action); got observation dim {obs_dim}, action dim {act_dim}")
+        self.config = config or PIDAgentConfig()
+        self.low, self.high = np.asarray(action_low, float), np.asarray(action_high, float)
+        self.rng = np.random.default_rng(seed)
+        self.updates = 0
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        c = self.config
+        h, h_prev = float(obs[0]), float(obs[1])
+        u = 100.0 * float(np.clip(c.kp * (h - c.setpoint) + c.kd * (h - h_prev) / c.sample_time, 0.0, 1.0))
+        if not deterministic and c.noise_std > 0:
+            u += float(self.rng.normal(0.0, c.noise_std))
+        return np.clip(np.array([u]), self.low, self.high)
+
+    def update(self, batch) -> dict[str, float]:
+        return {}
