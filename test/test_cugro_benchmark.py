@@ -12,11 +12,16 @@ from cugro_ros.core.tasks import reference_tasks
 torch.set_num_threads(1)
 
 
-def test_benchmark_runs_every_method_on_the_same_sequence(tmp_path, capsys):
+def _scripted_datasets(tmp_path):
     data = tmp_path / "data"
     data.mkdir()
     for i, s in enumerate(reference_tasks("halfcheetah_vel", 2, horizon=40)):
         write_dataset(data / f"t{i}.mcap", scripted_dataset(s, 200, seed=i))
+    return data
+
+
+def test_benchmark_runs_every_method_on_the_same_sequence(tmp_path, capsys):
+    data = _scripted_datasets(tmp_path)
     out = tmp_path / "bench"
     args = ["benchmark-continual", "--family", "halfcheetah_vel", "--tasks", "2", "--config", "test",
             "--methods", "cugro,multitask", "--datasets", str(data), "--out", str(out), "--episodes", "1",
@@ -45,10 +50,7 @@ def test_benchmark_runs_every_method_on_the_same_sequence(tmp_path, capsys):
 def test_several_seeds_give_per_run_results_an_aggregate_and_the_summary(tmp_path, capsys):
     from cugro_ros.core.cugro.checkpoint import read_manifest
 
-    data = tmp_path / "data"
-    data.mkdir()
-    for i, s in enumerate(reference_tasks("halfcheetah_vel", 2, horizon=40)):
-        write_dataset(data / f"t{i}.mcap", scripted_dataset(s, 200, seed=i))
+    data = _scripted_datasets(tmp_path)
     out = tmp_path / "bench"
     summary = tmp_path / "summary.json"
     args = ["benchmark-continual", "--family", "halfcheetah_vel", "--tasks", "2", "--config", "test",

@@ -38,36 +38,27 @@ EPISODE_TOPIC = "episode_return"   # std_msgs/Float64MultiArray [episode, return
 DATASET_TOPIC = "dataset"          # std_msgs/String, JSON announcement of a finished dataset, latched
 CHECKPOINT_TOPIC = "checkpoint"    # std_msgs/String, JSON announcement of a new checkpoint, latched
 
+def _reliable(depth: int, latched: bool) -> QoSProfile:
+    """RELIABLE, KEEP_LAST `depth`; TRANSIENT_LOCAL when `latched` (a late joiner gets the last samples)."""
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
 # Latched: a late joiner gets the last value (task spec, dataset/checkpoint announcements).
-LATCHED_QOS = QoSProfile(
-    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-)
+LATCHED_QOS = _reliable(1, latched=True)
 # The dataset stream: nothing may be dropped. A reliable KEEP_LAST writer overwrites its oldest
 # unacknowledged sample when a reader stalls; at depth 1000 a 0.1 s stall of the recorder lost
 # messages at 20k/s, at 10000 none up to 25k/s (benchmarks/bench_recorder.py).
-STREAM_QOS = QoSProfile(
-    depth=10000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-)
+STREAM_QOS = _reliable(10000, latched=False)
 # Latched announcements (dataset, checkpoint), read with a deeper queue than the publisher's depth 1: two
 # announcements in a row must not overwrite each other before the callback takes them.
-ANNOUNCEMENT_QOS = QoSProfile(
-    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-)
+ANNOUNCEMENT_QOS = _reliable(10, latched=True)
 # Control loop (observation/action): reliable so lockstep never stalls on a lost message.
-CONTROL_QOS = QoSProfile(
-    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-)
+CONTROL_QOS = _reliable(10, latched=False)
 # Observations: reliable and latched with depth 1, so that an acting node that subscribes after the
 # simulator published the observation it waits on still gets it (DDS replays it once: no duplicate).
 # Compatible with CONTROL_QOS subscribers (they just get no replay).
-OBSERVATION_QOS = QoSProfile(
-    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-)
+OBSERVATION_QOS = _reliable(1, latched=True)
 # /clock, as rclcpp::ClockQoS and rclpy's TimeSource subscription: best effort, latest only.
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
                        history=HistoryPolicy.KEEP_LAST)
