@@ -108,6 +108,7 @@ def aggregate(runs: Mapping[str, Mapping[str, Any]], run_seeds: Mapping[str, Map
         "profile": first.get("profile"),
         "tasks": first["tasks"],
         "evaluation": first.get("evaluation"),
+        "config": first.get("config"),
         "runs": [{"label": label, **run_seeds[label]} for label in labels],
         "methods": methods,
         "partial": [n for n in names if len(methods[n]["runs"]) < len(labels)],
@@ -196,10 +197,24 @@ def summary_entry(doc: Mapping[str, Any]) -> dict[str, Any]:
         "collect_seeds": [r["collect_seed"] for r in doc["runs"]],
         "tasks": [t.get("params") for t in doc["tasks"]],
         "profile": doc.get("profile"),
+        "budget": _budget(doc.get("config") or {}),
         "evaluation": doc.get("evaluation"),
         "methods": {name: {metric: _per_run(doc, m, metric) for metric in SUMMARY_METRICS}
                     for name, m in doc["methods"].items()},
     }
+
+
+def _budget(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The training budget a reader needs to judge the numbers (the learner config's step counts)."""
+    def get(path: str):
+        node: Any = config
+        for part in path.split("."):
+            node = node.get(part) if isinstance(node, Mapping) else None
+        return node
+
+    keys = ("behavior.epochs", "behavior.steps", "state.steps", "critic.steps", "replay.steps",
+            "behavior.task_conditioned")
+    return {k: get(k) for k in keys if get(k) is not None}
 
 
 def _per_run(doc: Mapping[str, Any], method: Mapping[str, Any], metric: str) -> list[float | None]:
@@ -235,8 +250,17 @@ def update_summary(path, family: str, doc: Mapping[str, Any]):
 
 def format_summary_table(summary: Mapping[str, Any]) -> str:
     """The README's results table (Markdown) from summary.json: mean ± std and the targets' ratios."""
-    lines = ["| family | method | runs | final average | mean forgetting | BWT | gap closed | vs oracle |",
-             "|---|---|---|---|---|---|---|---|"]
+    notes = []
+    for family, entry in summary["families"].items():
+        budget = ", ".join(f"{k} {v}" for k, v in (entry.get("budget") or {}).items())
+        ev = entry.get("evaluation") or {}
+        runs = ", ".join(f"({c}, {s})" for c, s in zip(entry.get("collect_seeds", []), entry.get("seeds", []),
+                                                          strict=False))
+        notes.append(f"- {family}: profile `{entry.get('profile')}` with {budget or 'its own budget'}; "
+                     f"{ev.get('episodes')} evaluation episodes per cell from seed {ev.get('seed')}; "
+                     f"runs (collection seed, learner seed): {runs}")
+    lines = notes + ["", "| family | method | runs | final average | mean forgetting | BWT | gap closed | vs oracle |",
+                     "|---|---|---|---|---|---|---|---|"]
     for family, entry in summary["families"].items():
         methods = entry["methods"]
         means = {name: stats(m["final_average"])["mean"] for name, m in methods.items()}
