@@ -93,7 +93,7 @@ def test_profiles(tmp_path):
     assert load_profile("demo").name == "demo"
     bad = tmp_path / "bad.yaml"
     bad.write_text("steps: 10\nwarmup: 5\n")
-    with pytest.raises(ConfigError, match=r"bad.yaml: unknown field\(s\) \['warmup'\]"):
+    with pytest.raises(ConfigError, match=r"bad.yaml: unknown key 'warmup'"):
         load_profile(bad)
     bad.write_text("steps: 10\nsac: {lr: 0.1}\n")
     with pytest.raises(ConfigError, match="bad.yaml: 'sac'.*unknown sac hyperparameter"):

@@ -1,4 +1,5 @@
-"""Profiles: the one place a profile name becomes a file, and the one configuration error type.
+"""Profiles: the one place a profile name becomes a file, the one configuration error type, and the one
+typed builder that turns a profile's mapping into its dataclass (`build_dataclass`).
 
 A profile is `config/<kind>_<name>.yaml` (kinds: `learner`, `collect`, `pipeline`), looked
 up in the source tree's config/ and then in every ament prefix's share/cugro_ros/config (a colcon or
@@ -7,8 +8,13 @@ apt install). A value with a .yaml/.yml suffix or a path separator is a file pat
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
+import types
+import typing
 from pathlib import Path
+from typing import Any
 
 LABELS = {"learner": "config", "collect": "collection", "pipeline": "pipeline"}
 
@@ -52,3 +58,73 @@ def find_profile(kind: str, name_or_path: str | os.PathLike) -> Path:
     known = sorted({p.stem[len(kind) + 1:] for d in dirs if d.is_dir() for p in d.glob(f"{kind}_*.yaml")})
     raise ConfigError(f"unknown {label} profile '{text}': no {kind}_{text}.yaml in {[str(d) for d in dirs]}; "
                       f"known: {known}")
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
+    """`value` checked against the annotation `tp` (int, float, str, bool, list, dict, X | None, dataclass)."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(tp)
+        if value is None and type(None) in options:
+            return None
+        inner = [t for t in options if t is not type(None)]
+        return _coerce(inner[0], value, source, key)
+    if dataclasses.is_dataclass(tp):
+        return build_dataclass(tp, value, source, key)
+    if origin is dict:
+        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+            raise ConfigError(f"{source}: '{key}' must be a mapping with string keys, got {value!r}")
+        return dict(value)
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(f"{source}: '{key}' must be a list, got {type(value).__name__}")
+        return [_coerce(item, v, source, f"{key}[{i}]") for i, v in enumerate(value)]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads "1e-4" as a string
+            try:
+                value = float(value)
+            except ValueError:
+                raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{source}: '{key}' must be a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: '{key}' must be a string, got {value!r}")
+        return value
+    raise ConfigError(f"{source}: '{key}' has unsupported type {_type_name(tp)}")  # pragma: no cover
+
+
+def build_dataclass(cls: type, data: Any, source: str, prefix: str = "") -> Any:
+    """`cls(**data)` with every key known and every value of its annotated type (nested dataclasses,
+    lists, optionals, dict[str, ...] mappings); ConfigError naming `source` and the dotted key."""
+    where = prefix or "top level"
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: '{where}' must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            dotted = f"{prefix}.{key}" if prefix else str(key)
+            raise ConfigError(f"{source}: unknown key '{dotted}' (known in {where}: {', '.join(names)})")
+    kwargs = {}
+    for name in names:
+        if name in data:
+            dotted = f"{prefix}.{name}" if prefix else name
+            kwargs[name] = _coerce(hints[name], data[name], source, dotted)
+    return cls(**kwargs)

@@ -32,7 +32,7 @@ from cugro_ros.core.agents import config_dict as agent_config_dict
 from cugro_ros.core.data import Dataset, DatasetError
 from cugro_ros.core.data.mcap_io import dataset_file_name, dataset_info, read_dataset, write_dataset
 from cugro_ros.core.simulation import TaskSimulator
-from cugro_ros.core.profiles import ConfigError, find_profile
+from cugro_ros.core.profiles import ConfigError, build_dataclass, find_profile
 from cugro_ros.core.tasks import TaskSpec
 
 
@@ -92,12 +92,8 @@ def config_from_dict(data: Any, where: str) -> CollectConfig:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: a collection profile must be a mapping, got {type(data).__name__}")
-    known = {f.name for f in fields(CollectConfig)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"{where}: unknown field(s) {unknown}; known: {sorted(known)}")
     data = {k: ({} if k in AGENTS and v is None else v) for k, v in data.items()}  # `sac:` left empty
-    return CollectConfig(**data).validate(where)
+    return build_dataclass(CollectConfig, data, where).validate(where)
 
 
 def profile_path(profile: str | os.PathLike) -> Path:

@@ -28,7 +28,7 @@ from typing import Any
 
 import yaml
 
-from cugro_ros.core.profiles import ConfigError, find_profile
+from cugro_ros.core.profiles import ConfigError, build_dataclass, find_profile
 from cugro_ros.runs.topology import NODE_SECTIONS
 
 SEQUENCE_KEYS = ("task_file", "family", "num_tasks", "sample_seed", "horizon")
@@ -90,16 +90,7 @@ def load_profile(path: str | os.PathLike) -> PipelineProfile:
         if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
             raise ConfigError(f"{path}: missing section {'/'.join(keys)}: ros__parameters (node {node})")
     settings = data.get("pipeline", {}).get("ros__parameters", {}) if isinstance(data.get("pipeline"), dict) else {}
-    known = PipelineSettings.__dataclass_fields__
-    for key, value in (settings or {}).items():
-        if key not in known:
-            raise ConfigError(f"{path}: unknown key 'pipeline.{key}' (known: {', '.join(known)})")
-        want = type(getattr(PipelineSettings(), key))
-        if want is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if not isinstance(value, want) or isinstance(value, bool) != (want is bool):
-            raise ConfigError(f"{path}: 'pipeline.{key}' must be a {want.__name__}, got {value!r}")
-        setattr(profile.settings, key, value)
+    profile.settings = build_dataclass(PipelineSettings, settings or {}, str(path), "pipeline")
     if profile.settings.eval_episodes < 1:
         raise ConfigError(f"{path}: 'pipeline.eval_episodes' must be >= 1")
     collect, evaluate = profile.params("simulator"), profile.params("eval_simulator")

@@ -13,15 +13,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
-import types
-import typing
 from dataclasses import dataclass, field
 from typing import Any
 
 from cugro_ros.core.diffusion.samplers import DEFAULT_SOLVER, DEFAULT_STEPS
-from cugro_ros.core.profiles import ConfigError, find_profile
+from cugro_ros.core.profiles import ConfigError, build_dataclass, find_profile
 
 __all__ = ["ConfigError", "CuGROConfig", "load_config", "parse_override"]
 
@@ -184,7 +181,7 @@ class CuGROConfig:
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<dict>") -> CuGROConfig:
-        config = _build(cls, data, source, "")
+        config = build_dataclass(cls, data, source)
         validate(config, source)
         return config
 
@@ -206,70 +203,6 @@ class CuGROConfig:
 
 # --------------------------------------------------------------------------------------------
 # Building and validation
-
-
-def _type_name(tp: Any) -> str:
-    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
-
-
-def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
-    """`value` checked against the annotation `tp` (int, float, str, bool, list[int], X | None, dataclass)."""
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        options = typing.get_args(tp)
-        if value is None and type(None) in options:
-            return None
-        inner = [t for t in options if t is not type(None)]
-        return _coerce(inner[0], value, source, key)
-    if dataclasses.is_dataclass(tp):
-        return _build(tp, value, source, key)
-    if origin is list:
-        (item,) = typing.get_args(tp)
-        if not isinstance(value, list):
-            raise ConfigError(f"{source}: '{key}' must be a list, got {type(value).__name__}")
-        return [_coerce(item, v, source, f"{key}[{i}]") for i, v in enumerate(value)]
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, str):  # YAML 1.1 reads "1e-4" as a string
-            try:
-                value = float(value)
-            except ValueError:
-                raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}") from None
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{source}: '{key}' must be a finite number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{source}: '{key}' must be a string, got {value!r}")
-        return value
-    raise ConfigError(f"{source}: '{key}' has unsupported type {_type_name(tp)}")  # pragma: no cover
-
-
-def _build(cls: type, data: Any, source: str, prefix: str) -> Any:
-    where = prefix or "top level"
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: '{where}' must be a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    for key in data:
-        if key not in names:
-            dotted = f"{prefix}.{key}" if prefix else str(key)
-            raise ConfigError(f"{source}: unknown key '{dotted}' (known in {where}: {', '.join(names)})")
-    kwargs = {}
-    for name in names:
-        if name in data:
-            dotted = f"{prefix}.{name}" if prefix else name
-            kwargs[name] = _coerce(hints[name], data[name], source, dotted)
-    return cls(**kwargs)
 
 
 def _check(ok: bool, source: str, key: str, message: str) -> None:
