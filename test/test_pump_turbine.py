@@ -135,3 +135,18 @@ def test_the_pid_controller_collects_a_dataset_and_is_refused_elsewhere(tmp_path
     assert cugro_main(["collect", "--family", "halfcheetah_vel", "--tasks", "1", "--profile", "test", "--agent", "pid",
                        "--out", str(tmp_path / "no")]) == 2
     assert "agent 'pid' controls the pump_turbine family only" in capsys.readouterr().err
+
+
+def test_the_hysteresis_controller_acts_on_the_continuous_observation_as_on_the_discrete_one():
+    from cugro_ros.core.agents import make_agent, resolve_agent
+
+    agent = make_agent(resolve_agent("hysteresis", "pump_turbine"), 2, 1, [0.0], [100.0])
+    env = PumpTurbineEnv("continuous")
+    obs, _ = env.reset()
+    total = 0.0
+    for _ in range(121):
+        obs, r, _, _, _ = env.step(agent.act(obs, deterministic=True))
+        total += r
+    assert total == pytest.approx(calibrate(PlantParams())["returns"]["hysteresis_return"], abs=1e-9)
+    with pytest.raises(ValueError, match="pump_turbine family only"):
+        resolve_agent("hysteresis", "swimmer_dir")

@@ -32,9 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "torch thread each)")
     parser.add_argument("--steps", type=int, default=None, help="override the profile's steps per task")
     parser.add_argument("--warmup-steps", type=int, default=None, help="override the profile's warm-up steps")
-    parser.add_argument("--agent", choices=["auto", "sac", "td3", "pid"], default=None,
+    parser.add_argument("--agent", choices=["auto", "sac", "td3", "pid", "hysteresis"], default=None,
                         help="override the agent (auto: td3 for halfcheetah_vel, sac otherwise; pid: the "
-                        "pump-turbine's calibrated controller with exploration noise)")
+                        "pump-turbine's calibrated controller with exploration noise; hysteresis: its two-point "
+                        "controller)")
     parser.add_argument("--transport", choices=["inprocess", "ros"], default="inprocess",
                         help="inprocess: step the env here; ros: run the simulator and collector nodes "
                         "(install/cugro_ros/lib/cugro_ros, source install/setup.bash first) over topics")

@@ -48,6 +48,7 @@ class CollectConfig:
     sac: dict[str, Any] = field(default_factory=dict)  # SACConfig overrides
     td3: dict[str, Any] = field(default_factory=dict)  # TD3Config overrides
     pid: dict[str, Any] = field(default_factory=dict)  # PIDAgentConfig overrides (pump_turbine only)
+    hysteresis: dict[str, Any] = field(default_factory=dict)  # HysteresisAgentConfig overrides (pump_turbine)
     name: str = "custom"           # profile name, recorded in the metadata
 
     def validate(self, where: str = "collect config") -> CollectConfig:

@@ -6,19 +6,20 @@ from __future__ import annotations
 from dataclasses import asdict, fields
 from typing import Any
 
-from cugro_ros.core.agents.controller import PIDAgent, PIDAgentConfig
+from cugro_ros.core.agents.controller import HysteresisAgent, HysteresisAgentConfig, PIDAgent, PIDAgentConfig
 from cugro_ros.core.agents.loop import Agent, AgentLoop, LoopStats
 from cugro_ros.core.agents.replay import Batch, ReplayBuffer
 from cugro_ros.core.agents.sac import SAC, SACConfig
 from cugro_ros.core.agents.td3 import TD3, TD3Config
 
 AGENTS: dict[str, tuple[type, type]] = {"sac": (SAC, SACConfig), "td3": (TD3, TD3Config),
-                                        "pid": (PIDAgent, PIDAgentConfig)}
+                                        "pid": (PIDAgent, PIDAgentConfig),
+                                        "hysteresis": (HysteresisAgent, HysteresisAgentConfig)}
 
 # The paper's choice per domain: TD3 for HalfCheetah-Vel ("more stable"), SAC for the others.
 DEFAULT_AGENT = {"halfcheetah_vel": "td3"}
 # Fixed controllers are made for one plant.
-FAMILY_ONLY = {"pid": "pump_turbine"}
+FAMILY_ONLY = {"pid": "pump_turbine", "hysteresis": "pump_turbine"}
 
 
 def default_agent(family: str) -> str:

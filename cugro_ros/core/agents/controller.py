@@ -1,12 +1,15 @@
-"""A classical controller as the behaviour policy of a collection: the pump-turbine PID (seed 002).
+"""Classical controllers as behaviour policies of a collection: the pump-turbine PID and hysteresis
+controllers (seed 002).
 
 It does not learn (`update` does nothing): the dataset is the calibrated controller's closed loop
 with Gaussian exploration noise on its air command, which is what offline RL needs from a fixed
 controller (its own actions alone would cover one trajectory). Deterministic acting (the
 collection's behaviour return) is the controller itself.
 
-The controller is the best PID of core/pump_turbine/calibration.py, which has no integral term, so
-it needs no state between steps: e = h_t - setpoint, u = kp e + kd (h_t - h_{t-1}) / dt.
+The PID is the best one of core/pump_turbine/calibration.py, which has no integral term, so it needs
+no state between steps: e = h_t - setpoint, u = kp e + kd (h_t - h_{t-1}) / dt. The hysteresis
+controller's memory (was the air on?) is not in the continuous observation (h_t, h_{t-1}), but the
+level's direction is: between the thresholds it keeps blowing while the level falls.
 """
 
 from __future__ import annotations
@@ -55,3 +58,33 @@ class PIDAgent:
 
     def update(self, batch) -> dict[str, float]:
         return {}
+
+
+@dataclass(frozen=True)
+class HysteresisAgentConfig:
+    on: float = 0.455               # m: full air from here up (the calibrated optimum)
+    off: float = 0.24               # m: no air from here down
+    noise_std: float = 10.0         # % air, exploration noise while collecting
+    batch_size: int = 1
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.off < self.on and self.noise_std >= 0 and self.batch_size >= 1):
+            raise ValueError(f"hysteresis: 0 <= off < on, noise_std >= 0, batch_size >= 1 needed, got {self}")
+
+
+class HysteresisAgent(PIDAgent):
+    kind = "hysteresis"
+
+    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high,
+                 config: HysteresisAgentConfig | None = None, seed: int = 0):
+        super().__init__(obs_dim, act_dim, action_low, action_high, PIDAgentConfig(), seed)
+        self.config = config or HysteresisAgentConfig()
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        c = self.config
+        h, h_prev = float(obs[0]), float(obs[1])
+        on = h >= c.on or (h > c.off and h < h_prev)
+        u = 100.0 if on else 0.0
+        if not deterministic and c.noise_std > 0:
+            u += float(self.rng.normal(0.0, c.noise_std))
+        return np.clip(np.array([u]), self.low, self.high)

@@ -181,8 +181,8 @@ class CollectorNode(Node):
         docs = {
             "profile": "collection profile: a name (config/collect_<name>.yaml: test, demo, cpu, paper) or a YAML "
                        "path" + later,
-            "agent": "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac, td3, or pid "
-                     "(pump_turbine: the calibrated controller with exploration noise)" + later,
+            "agent": "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac, td3, or pid / "
+                     "hysteresis (pump_turbine: its calibrated controllers with exploration noise)" + later,
             "steps_per_task": "env steps (= dataset size) per task; 0: the profile's" + later,
             "warmup_steps": "uniform-random steps before updates start; -1: the profile's" + later,
             "seed": "base seed: the agent of task k is seeded with seed + 100000 k; give the simulator the same "
