@@ -21,7 +21,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -31,10 +31,9 @@ from cugro_ros.core.agents import AGENTS, AgentLoop, make_agent, make_config, re
 from cugro_ros.core.agents import config_dict as agent_config_dict
 from cugro_ros.core.data import Dataset, DatasetError
 from cugro_ros.core.data.mcap_io import dataset_file_name, dataset_info, read_dataset, write_dataset
-from cugro_ros.core.simulation import TaskSimulator
 from cugro_ros.core.profiles import ConfigError, build_dataclass, find_profile
+from cugro_ros.core.simulation import TaskSimulator
 from cugro_ros.core.tasks import TaskSpec
-
 
 
 @dataclass

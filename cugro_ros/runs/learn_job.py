@@ -247,8 +247,8 @@ def learn_next_task(req: LearnRequest, sink: ProgressSink) -> dict[str, Any]:
     from cugro_ros.core.cugro.checkpoint import CheckpointError, write_checkpoint
     from cugro_ros.core.cugro.learner import CuGROLearner, LearnerError, dataset_fingerprint
     from cugro_ros.core.cugro.methods import get_method
-    from cugro_ros.runs.run_dir import checkpoint_name, completed_checkpoints, incompatibility, partial_checkpoint
     from cugro_ros.core.data import DatasetError, read_dataset
+    from cugro_ros.runs.run_dir import checkpoint_name, completed_checkpoints, incompatibility, partial_checkpoint
 
     start = time.perf_counter()
     config = load_learning_config(req.config, req.overrides)

@@ -21,7 +21,6 @@ names the path and the rule. ROS-free. Parameters (set by the operator) are not 
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path

@@ -27,8 +27,14 @@ from cugro_ros.core.cugro.learner import CuGROLearner, TaskProgress, dataset_fin
 from cugro_ros.core.cugro.loops import ProgressLog, is_main_process
 from cugro_ros.core.cugro.methods import Method, get_method
 from cugro_ros.core.data import Dataset
-from cugro_ros.runs.run_dir import (checkpoint_name, completed_checkpoints, config_differences, incompatibility,
-                                    latest_checkpoint, partial_checkpoint)
+from cugro_ros.runs.run_dir import (
+    checkpoint_name,
+    completed_checkpoints,
+    config_differences,
+    incompatibility,
+    latest_checkpoint,
+    partial_checkpoint,
+)
 
 __all__ = ["ContinualTrainer", "checkpoint_name", "completed_checkpoints", "config_differences", "latest_checkpoint"]
 
