@@ -230,7 +230,7 @@ def test_parameters_are_refused_at_set_time_with_the_reason(nodes, data_root, tm
     assert not learner.set_parameters([Parameter("mode", value="stream")])[0].successful      # read-only
     switch = [Parameter("method", value="finetune"), Parameter("checkpoint_dir", value=str(other))]
     result = learner.set_parameters_atomically(switch)
-    assert not result.successful and "another config" in result.reason   # the run used other step counts
+    assert not result.successful and "different config" in result.reason   # the run used other step counts
     steps = Parameter("config_overrides", value=["behavior.steps=2", "critic.steps=2"])
     assert learner.set_parameters_atomically([*switch, steps]).successful
     assert learner.get_parameter("checkpoint_dir").value == str(other) and len(learner.learned) == 1

@@ -90,8 +90,8 @@ def incompatibility(where: str | Path, stored_method: str, stored_config: dict[s
                     config: dict[str, Any]) -> str | None:
     """Why a run of `method` with `config` cannot continue what `where` holds; None when it can."""
     if stored_method != method:
-        return f"{where} was trained with method '{stored_method}', not '{method}'"
+        return f"{where} was trained with method '{stored_method}', this run uses '{method}'"
     diff = config_differences(stored_config, config)
     if diff:
-        return f"{where} was trained with another config (differs in {', '.join(diff[:6])})"
+        return f"{where} was trained with a different config (differs in {', '.join(diff[:6])})"
     return None
