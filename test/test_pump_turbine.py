@@ -12,7 +12,7 @@ import pytest
 from cugro_ros.cli import main as cugro_main
 from cugro_ros.core.pump_turbine import ENV_IDS, PlantError, PlantParams, PumpTurbineEnv
 from cugro_ros.core.pump_turbine.calibration import TARGETS, calibrate
-from cugro_ros.core.pump_turbine.controllers import PID, Hysteresis, _Batch, episode_returns
+from cugro_ros.core.pump_turbine.controllers import PID, Hysteresis, episode_returns
 from cugro_ros.core.pump_turbine.plant import reward
 
 
@@ -57,8 +57,7 @@ def test_an_episode_is_121_samples_and_the_env_matches_the_vectorised_search():
         assert not terminated
         total, steps = total + r, steps + 1
     assert steps == 121
-    batch = _Batch(Hysteresis, on=[0.455], off=[0.24])
-    assert total == pytest.approx(float(episode_returns(env.params, batch)[0]), abs=1e-9)
+    assert total == pytest.approx(float(episode_returns(env.params, controller)[0]), abs=1e-9)
     env = PumpTurbineEnv("continuous")
     pid, state = PID(0.33, 996.0, 0.0, 0.02), {}
     obs, _ = env.reset()
@@ -67,8 +66,7 @@ def test_an_episode_is_121_samples_and_the_env_matches_the_vectorised_search():
         obs, r, _, truncated, _ = env.step(pid.act(obs, state))
         total += r
     assert truncated
-    assert total == pytest.approx(float(episode_returns(env.params, _Batch(PID, setpoint=[0.33], kp=[996.0], ki=[0.0],
-                                                                           kd=[0.02]))[0]), abs=1e-3)
+    assert total == pytest.approx(float(episode_returns(env.params, pid)[0]), abs=1e-3)
 
 
 def test_bad_actions_and_parameters_are_refused_with_their_reason():

@@ -24,6 +24,7 @@ import numpy as np
 AGGREGATE_FORMAT = "cugro-aggregate"
 AGGREGATE_VERSION = 1
 SUMMARY_METRICS = ("final_average", "mean_forgetting", "backward_transfer")
+REFERENCES = ("finetune", "oracle", "multitask")   # the bounds the replay methods are compared with
 
 # t_{0.975, df} for df = 1..30 (scipy.stats.t.ppf, 6 decimals); beyond, the Cornish-Fisher expansion
 # (error < 1e-4 at df 31). No scipy dependency for one quantile.
@@ -116,6 +117,13 @@ def aggregate(runs: Mapping[str, Mapping[str, Any]], run_seeds: Mapping[str, Map
     }
 
 
+def gap_and_ratio(a: float | None, f: float | None, o: float | None) -> tuple[float | None, float | None]:
+    """(gap closed (a - f) / (o - f), ratio to oracle a / o) of final averages; None where undefined."""
+    if None in (a, f, o):
+        return None, None
+    return ((a - f) / (o - f) if abs(o - f) > 1e-9 else None), (a / o if abs(o) > 1e-9 else None)
+
+
 def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
                 methods: Sequence[str]) -> dict[str, Any]:
     """Each replay method against finetune and oracle on the final average (the quality targets),
@@ -130,7 +138,7 @@ def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
     if "finetune" not in methods:
         return out
     for name in methods:
-        if name in ("finetune", "oracle", "multitask"):
+        if name in REFERENCES:
             continue
         over = having(name, "finetune")
         a, f = finals(name, over), finals("finetune", over)
@@ -142,8 +150,7 @@ def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
             ma, mf, mo = (stats(finals(n, over3))["mean"] for n in (name, "finetune", "oracle"))
             if None not in (ma, mf, mo):
                 entry["runs_with_oracle"] = len(over3)
-                entry["gap_closed"] = (ma - mf) / (mo - mf) if abs(mo - mf) > 1e-9 else None
-                entry["ratio_to_oracle"] = ma / mo if abs(mo) > 1e-9 else None
+                entry["gap_closed"], entry["ratio_to_oracle"] = gap_and_ratio(ma, mf, mo)
                 entry["oracle_above_finetune"] = mo > mf
         out[name] = entry
     return out
@@ -265,17 +272,14 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
     lines = notes + ["", "| family | method | runs | final average | mean forgetting | BWT | gap closed | vs oracle |",
                      "|---|---|---|---|---|---|---|---|"]
     for family, entry in summary["families"].items():
-        methods = entry["methods"]
-        means = {name: stats(m["final_average"])["mean"] for name, m in methods.items()}
-        f, o = means.get("finetune"), means.get("oracle")
-        for name, m in methods.items():
-            gap = ratio = "-"
-            a = means[name]
-            if name not in ("finetune", "oracle", "multitask") and None not in (a, f, o) and abs(o - f) > 1e-9:
-                gap, ratio = f"{(a - f) / (o - f):.2f}", f"{a / o:.2f}"
-            lines.append(f"| {family} | {name} | {stats(m['final_average'])['n']} | {_pm(stats(m['final_average']))} "
-                         f"| {_pm(stats(m['mean_forgetting']))} | {_pm(stats(m['backward_transfer']))} "
-                         f"| {gap} | {ratio} |")
+        cells = {name: {metric: stats(m[metric]) for metric in SUMMARY_METRICS} for name, m in entry["methods"].items()}
+        f, o = (cells.get(ref, {}).get("final_average", {}).get("mean") for ref in ("finetune", "oracle"))
+        for name, c in cells.items():
+            fa = c["final_average"]
+            gap, ratio = gap_and_ratio(fa["mean"], f, o) if name not in REFERENCES else (None, None)
+            shown = ["-", "-"] if gap is None else [f"{gap:.2f}", "-" if ratio is None else f"{ratio:.2f}"]
+            lines.append(f"| {family} | {name} | {fa['n']} | {_pm(fa)} | {_pm(c['mean_forgetting'])} "
+                         f"| {_pm(c['backward_transfer'])} | {shown[0]} | {shown[1]} |")
     return "\n".join(lines)
 
 

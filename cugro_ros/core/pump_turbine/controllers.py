@@ -5,13 +5,15 @@
 - `PID(setpoint, kp, ki, kd)` (continuous): u = kp e + ki sum(e) dt + kd (e_t - e_{t-1}) / dt with
   e = h - setpoint (too much water: more air), clipped to [0, 1].
 
-Both run vectorised over many parameter sets at once (`episode_returns`): one plant simulation per
-set, all stepped together, which is what makes the parameter searches cheap. As policies of the
+Both run vectorised over many parameter sets at once (`episode_returns`): a controller whose fields
+are arrays is a batch, one plant simulation per element, all stepped together, which is what makes
+the parameter searches cheap. As policies of the
 gymnasium env they take its observation and return its action (`act`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,23 +54,10 @@ class PID:
         return np.array([100.0 * float(u[0])], dtype=np.float32)
 
 
-class _Batch:
-    """Parameter arrays of one controller kind, evaluated as one vectorised controller."""
-
-    def __init__(self, kind: type, **arrays: np.ndarray):
-        self.kind, self.arrays = kind, {k: np.asarray(v, dtype=float) for k, v in arrays.items()}
-        self.size = len(next(iter(self.arrays.values())))
-
-    def actions(self, h, h_prev, a_prev, state, dt):
-        return self.kind.actions(_Arrays(self.arrays), h, h_prev, a_prev, state, dt)
-
-    def controller(self, i: int):
-        return self.kind(**{k: float(v[i]) for k, v in self.arrays.items()})
-
-
-class _Arrays:
-    def __init__(self, arrays):
-        self.__dict__.update(arrays)
+def pick(controller, i: int):
+    """Controller `i` of a batch (a controller whose fields are arrays) as a controller of numbers."""
+    return type(controller)(**{f.name: float(np.asarray(getattr(controller, f.name))[i])
+                               for f in dataclasses.fields(controller)})
 
 
 def episode_returns(params: PlantParams, policy, size: int = 1) -> np.ndarray:
@@ -87,7 +76,7 @@ def episode_returns(params: PlantParams, policy, size: int = 1) -> np.ndarray:
 
 
 def no_action_return(params: PlantParams) -> float:
-    return float(episode_returns(params, _Batch(Hysteresis, on=[np.inf], off=[-np.inf]))[0])
+    return float(episode_returns(params, Hysteresis(on=np.inf, off=-np.inf))[0])
 
 
 def best_hysteresis(params: PlantParams, step: float = 0.005) -> tuple[Hysteresis, float]:
@@ -95,10 +84,10 @@ def best_hysteresis(params: PlantParams, step: float = 0.005) -> tuple[Hysteresi
     def search(on_values, off_values):
         on, off = np.meshgrid(on_values, off_values)
         keep = off < on
-        batch = _Batch(Hysteresis, on=on[keep], off=off[keep])
-        returns = episode_returns(params, batch, batch.size)
+        batch = Hysteresis(on=on[keep], off=off[keep])
+        returns = episode_returns(params, batch, int(keep.sum()))
         i = int(np.argmax(returns))
-        return batch.controller(i), float(returns[i])
+        return pick(batch, i), float(returns[i])
 
     best, value = search(np.arange(0.0, params.h_max + step, step), np.arange(0.0, params.h_max, step))
     fine = step / 5
@@ -116,19 +105,19 @@ def best_pid(params: PlantParams, samples: int = 4000, rounds: int = 6, seed: in
     kp = 10 ** rng.uniform(-1, 3, samples)
     ki = np.where(rng.random(samples) < 0.5, 0.0, 10 ** rng.uniform(-3, 1, samples))
     kd = np.where(rng.random(samples) < 0.5, 0.0, 10 ** rng.uniform(-2, 2, samples))
-    batch = _Batch(PID, setpoint=sp, kp=kp, ki=ki, kd=kd)
-    returns = episode_returns(params, batch, batch.size)
+    batch = PID(setpoint=sp, kp=kp, ki=ki, kd=kd)
+    returns = episode_returns(params, batch, samples)
     i = int(np.argmax(returns))
-    best, value = batch.controller(i), float(returns[i])
+    best, value = pick(batch, i), float(returns[i])
     scale = 0.3
     for _ in range(rounds):
         n = samples // 4
-        cand = _Batch(PID, setpoint=np.clip(best.setpoint + rng.normal(0, 0.02 * scale * 3, n), 0, params.h_max),
-                      kp=best.kp * np.exp(rng.normal(0, scale, n)), ki=best.ki * np.exp(rng.normal(0, scale, n)),
-                      kd=best.kd * np.exp(rng.normal(0, scale, n)))
-        r = episode_returns(params, cand, cand.size)
+        cand = PID(setpoint=np.clip(best.setpoint + rng.normal(0, 0.02 * scale * 3, n), 0, params.h_max),
+                   kp=best.kp * np.exp(rng.normal(0, scale, n)), ki=best.ki * np.exp(rng.normal(0, scale, n)),
+                   kd=best.kd * np.exp(rng.normal(0, scale, n)))
+        r = episode_returns(params, cand, n)
         j = int(np.argmax(r))
         if r[j] > value:
-            best, value = cand.controller(j), float(r[j])
+            best, value = pick(cand, j), float(r[j])
         scale *= 0.6
     return best, value
