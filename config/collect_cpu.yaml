@@ -7,4 +7,6 @@ eval_episodes: 10     # behavior_return / random_return episodes (fixed seeds)
 eval_seed: 1000000
 agent: auto           # td3 for halfcheetah_vel, sac for the other families
 sac: {}
+gac: {hidden: [128, 128], value_samples: 8, candidates: 8, quantile_samples: 8}  # GAC (seed 001) at CPU scale:
+                     # 57 ms per update against 276 ms at the defaults (one busy core; TD3 30 ms)
 td3: {}

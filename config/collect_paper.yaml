@@ -6,4 +6,5 @@ eval_episodes: 10
 eval_seed: 1000000
 agent: auto
 sac: {}
+gac: {}              # the Generative Actor Critic (seed 001): GACConfig defaults
 td3: {}

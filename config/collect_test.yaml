@@ -7,3 +7,4 @@ eval_seed: 1000000
 agent: auto
 sac: {batch_size: 32, hidden: [32, 32]}
 td3: {batch_size: 32, hidden: [32, 32]}
+gac: {batch_size: 32, hidden: [32, 32], value_samples: 4, candidates: 4, quantile_samples: 4}

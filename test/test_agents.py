@@ -143,8 +143,8 @@ def test_table_hyperparameters_are_the_defaults():
 def test_bad_hyperparameters_are_named():
     with pytest.raises(ValueError, match="learning_rate"):
         make_config("sac", {"learning_rate": 1e-3})
-    with pytest.raises(ValueError, match="unknown agent 'ppo'"):
-        resolve_agent("ppo", "hopper_vel")
+    with pytest.raises(ValueError, match="unknown agent 'a2c'"):
+        resolve_agent("a2c", "hopper_vel")
 
 
 def test_replay_buffer_grows_and_keeps_order():

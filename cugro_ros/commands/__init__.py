@@ -16,4 +16,5 @@ COMMAND_MODULES = [
     "results_summary",
     "pipeline",
     "pump_turbine",
+    "agent_benchmark",
 ]

@@ -14,6 +14,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+# core.agents.AGENTS' keys, spelled out so that building the CLI does not import torch (a test checks them)
+AGENT_KINDS = ("sac", "td3", "gac", "dqn", "q_learning", "sarsa", "ac", "ppo", "trpo", "pid", "hysteresis")
+
 NAME = "collect"
 HELP = "collect behavior datasets in process: one SAC/TD3 agent trained from scratch per task"
 
@@ -32,10 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "torch thread each)")
     parser.add_argument("--steps", type=int, default=None, help="override the profile's steps per task")
     parser.add_argument("--warmup-steps", type=int, default=None, help="override the profile's warm-up steps")
-    parser.add_argument("--agent", choices=["auto", "sac", "td3", "pid", "hysteresis"], default=None,
-                        help="override the agent (auto: td3 for halfcheetah_vel, sac otherwise; pid: the "
-                        "pump-turbine's calibrated controller with exploration noise; hysteresis: its two-point "
-                        "controller)")
+    parser.add_argument("--agent", choices=["auto", *AGENT_KINDS], default=None,
+                        help="override the agent (auto: td3 for halfcheetah_vel, sac otherwise; gac: the Generative "
+                        "Actor Critic; dqn, q_learning, sarsa: discrete actions, the two ends of a 1-D action "
+                        "range; ac, ppo, trpo: the thesis's actor-critic agents; pid: the pump-turbine's calibrated controller with exploration noise; "
+                        "hysteresis: its two-point controller)")
     parser.add_argument("--transport", choices=["inprocess", "ros"], default="inprocess",
                         help="inprocess: step the env here; ros: run the simulator and collector nodes "
                         "(install/cugro_ros/lib/cugro_ros, source install/setup.bash first) over topics")

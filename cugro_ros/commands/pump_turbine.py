@@ -1,11 +1,15 @@
-"""`cugro pump-turbine calibrate`: the blow-out plant against Table 6 of the thesis (seed 002)."""
+"""`cugro pump-turbine calibrate | train | study`: the blow-out plant of seed 002: its calibration
+against the thesis's Table 6, one of the thesis's agents trained on it, and the thesis's studies."""
 
 from __future__ import annotations
 
 import argparse
 
 NAME = "pump-turbine"
-HELP = "the pump-turbine blow-out plant (seed 002): calibrate the model against the thesis's Table 6"
+HELP = ("the pump-turbine blow-out plant (seed 002): calibrate the model against the thesis's Table 6, train "
+        "the thesis's agents on it, run its studies")
+STUDIES = ("algorithms", "network", "hyper", "validation", "extended")
+THESIS_AGENTS = ("dqn", "q_learning", "sarsa", "ac", "ppo", "trpo")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -15,9 +19,97 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cal.add_argument("--fit", action="store_true", help="search the model's free constants again from the defaults")
     cal.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                      help="a plant parameter, e.g. --set guide_vane=0.014 (repeatable)")
+    tr = sub.add_parser("train", help="train one of the thesis's agents and print its training curve and the "
+                        "episodes to the Table 6 thresholds (last line: one JSON object)")
+    tr.add_argument("agent", choices=THESIS_AGENTS)
+    tr.add_argument("--episodes", type=int, default=500)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--hp", dest="hyperparameters", action="append", default=[], metavar="NAME=VALUE",
+                    help="a hyperparameter of the agent's config, e.g. --hp lr=1e-3 (repeatable; JSON or YAML values)")
+    tr.add_argument("--variant", choices=["discrete", "continuous", "extended"], default=None,
+                    help="the set-up (default: discrete for dqn / q_learning / sarsa, continuous otherwise)")
+    tr.add_argument("--sample-time", type=float, default=1.0)
+    st = sub.add_parser("study", help="run one of the thesis's studies over seeds (resumable) and write "
+                        "OUT/study.json and PNG plots")
+    st.add_argument("name", choices=STUDIES)
+    st.add_argument("--out", required=True)
+    st.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
+    st.add_argument("--episodes", type=int, default=500, help="episodes per run (default 500)")
+    st.add_argument("--continuous-episodes", type=int, default=None,
+                    help="episodes per run of the continuous and extended set-ups (default: --episodes)")
+    st.add_argument("--only", default="", help="comma-separated experiment names (e.g. D4.6,C4.6)")
+    st.add_argument("--jobs", type=int, default=1, help="runs in parallel, one process and torch thread each")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.action == "train":
+        return run_train(args)
+    if args.action == "study":
+        return run_study(args)
+    return run_calibrate(args)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    import torch
+    import yaml
+
+    from cugro_ros.core.pump_turbine.training import train
+
+    overrides = {}
+    for item in args.hyperparameters:
+        name, sep, value = item.partition("=")
+        if not sep:
+            print(f"cugro pump-turbine train: --hp {item!r}: expected NAME=VALUE", file=sys.stderr)
+            return 2
+        try:
+            overrides[name] = json.loads(value)      # numbers as JSON reads them (1e-3 too), true/false
+        except json.JSONDecodeError:
+            overrides[name] = yaml.safe_load(value)  # anything else YAML reads (a list, a bare word)
+    if args.episodes < 1:
+        print("cugro pump-turbine train: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    torch.set_num_threads(1)
+    every = max(1, args.episodes // 20)
+    try:
+        result = train(args.agent, args.episodes, seed=args.seed, overrides=overrides, variant=args.variant,
+                       sample_time=args.sample_time,
+                       progress=lambda e, avg: print(f"episode {e}: 15-episode average {avg:.2f}", flush=True)
+                       if e % every == 0 else None)
+    except ValueError as exc:
+        print(f"cugro pump-turbine train: {exc}", file=sys.stderr)
+        return 2
+    doc = result.to_dict()
+    print(f"best 15-episode average {result.best_average:.2f}; episodes to " +
+          ", ".join(f"{k} %: {v if v is not None else 'not reached'}" for k, v in doc["episodes_to"].items()) +
+          f" ({result.wall_s:.0f} s)")
+    print(json.dumps({k: doc[k] for k in ("kind", "variant", "seed", "episodes_to", "best_average", "wall_s")}))
+    return 0
+
+
+def run_study(args: argparse.Namespace) -> int:
+    import sys
+
+    from cugro_ros.runs.pump_turbine_studies import markdown_table, run_study
+
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+        only = [s.strip() for s in args.only.split(",") if s.strip()] or None
+        if not seeds or args.episodes < 1 or args.jobs < 1 or (args.continuous_episodes or 1) < 1:
+            raise ValueError("--seeds needs at least one seed, --episodes and --jobs must be >= 1")
+        doc = run_study(args.name, args.out, seeds, args.episodes, only=only, jobs=args.jobs,
+                        log=lambda text: print(text, flush=True), continuous_episodes=args.continuous_episodes)
+    except ValueError as exc:
+        print(f"cugro pump-turbine study: {exc}", file=sys.stderr)
+        return 2
+    print(markdown_table(doc))
+    print(f"wrote {args.out}/study.json and its plots")
+    return 0
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
     import dataclasses
     import json
     import sys

@@ -46,6 +46,13 @@ class CollectConfig:
     eval_seed: int = 1_000_000     # episode e of the evaluation is reset with eval_seed + e
     sac: dict[str, Any] = field(default_factory=dict)  # SACConfig overrides
     td3: dict[str, Any] = field(default_factory=dict)  # TD3Config overrides
+    gac: dict[str, Any] = field(default_factory=dict)  # GACConfig overrides (seed 001)
+    dqn: dict[str, Any] = field(default_factory=dict)  # DQNConfig overrides (seed 002; 1-D actions)
+    q_learning: dict[str, Any] = field(default_factory=dict)  # QLearningConfig overrides
+    sarsa: dict[str, Any] = field(default_factory=dict)  # SARSAConfig overrides
+    ac: dict[str, Any] = field(default_factory=dict)   # ACConfig overrides
+    ppo: dict[str, Any] = field(default_factory=dict)  # PPOConfig overrides
+    trpo: dict[str, Any] = field(default_factory=dict)  # TRPOConfig overrides
     pid: dict[str, Any] = field(default_factory=dict)  # PIDAgentConfig overrides (pump_turbine only)
     hysteresis: dict[str, Any] = field(default_factory=dict)  # HysteresisAgentConfig overrides (pump_turbine)
     name: str = "custom"           # profile name, recorded in the metadata

@@ -1,20 +1,34 @@
-"""Agents that collect the behavior data: SAC (appendix B, Table 3), TD3 (Table 4), and the
-pump-turbine PID controller (seed 002) as a fixed behaviour policy."""
+"""Agents that collect the behavior data: SAC (appendix B, Table 3), TD3 (Table 4), the Generative
+Actor Critic (seed 001); the thesis's agents of seed 002 (DQN, Q-learning, SARSA with discrete
+actions; AC, TRPO, PPO with a Gaussian actor); and the pump-turbine PID and hysteresis controllers
+(seed 002) as fixed behaviour policies."""
 
 from __future__ import annotations
 
 from dataclasses import asdict, fields
 from typing import Any
 
+from cugro_ros.core.agents.ac import AC, ACConfig
 from cugro_ros.core.agents.controller import HysteresisAgent, HysteresisAgentConfig, PIDAgent, PIDAgentConfig
+from cugro_ros.core.agents.dqn import DQN, DQNConfig
+from cugro_ros.core.agents.gac import GAC, GACConfig
 from cugro_ros.core.agents.loop import Agent, AgentLoop, LoopStats
+from cugro_ros.core.agents.ppo import PPO, PPOConfig
 from cugro_ros.core.agents.replay import Batch, ReplayBuffer
 from cugro_ros.core.agents.sac import SAC, SACConfig
 from cugro_ros.core.agents.td3 import TD3, TD3Config
+from cugro_ros.core.agents.td_control import SARSA, QLearning, QLearningConfig, SARSAConfig
+from cugro_ros.core.agents.trpo import TRPO, TRPOConfig
 
 AGENTS: dict[str, tuple[type, type]] = {"sac": (SAC, SACConfig), "td3": (TD3, TD3Config),
+                                        "gac": (GAC, GACConfig),
+                                        "dqn": (DQN, DQNConfig), "q_learning": (QLearning, QLearningConfig),
+                                        "sarsa": (SARSA, SARSAConfig), "ac": (AC, ACConfig),
+                                        "ppo": (PPO, PPOConfig), "trpo": (TRPO, TRPOConfig),
                                         "pid": (PIDAgent, PIDAgentConfig),
                                         "hysteresis": (HysteresisAgent, HysteresisAgentConfig)}
+# Discrete-action agents: one action dimension, acting with two (or more) levels of it.
+DISCRETE = ("dqn", "q_learning", "sarsa")
 
 # The paper's choice per domain: TD3 for HalfCheetah-Vel ("more stable"), SAC for the others.
 DEFAULT_AGENT = {"halfcheetah_vel": "td3"}
@@ -45,7 +59,7 @@ def make_config(kind: str, overrides: dict[str, Any] | None = None, where: str =
     if unknown:
         raise ValueError(f"{where}: unknown {kind} hyperparameter(s) {unknown}; known: {sorted(known)}")
     try:
-        return config_cls(**overrides)
+        return config_cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{where}: bad {kind} hyperparameters {overrides}: {exc}") from exc
 
@@ -61,6 +75,8 @@ def config_dict(config) -> dict[str, Any]:
 
 
 __all__ = [
-    "AGENTS", "Agent", "AgentLoop", "Batch", "LoopStats", "ReplayBuffer", "SAC", "SACConfig", "TD3", "TD3Config",
+    "AC", "AGENTS", "DISCRETE", "DQN", "GAC", "GACConfig", "PPO", "SAC", "SARSA", "TD3", "TRPO", "ACConfig",
+    "Agent", "AgentLoop", "Batch", "DQNConfig", "LoopStats", "PPOConfig", "QLearning", "QLearningConfig",
+    "ReplayBuffer", "SACConfig", "SARSAConfig", "TD3Config", "TRPOConfig",
     "config_dict", "default_agent", "make_agent", "make_config", "resolve_agent",
 ]

@@ -7,6 +7,12 @@ Both collection paths drive this object the same way, so they produce the same s
 
 The in-process collector calls these in a loop around a `TaskSimulator`; the collector node
 calls `act` on each `observation` message and `observe` on each `transition` message.
+
+Off-policy agents (SAC, TD3, DQN) learn from uniform minibatches of the buffer (`update(batch)`);
+an agent with a `learn(transition)` method (the on-policy and online ones: PPO, TRPO, AC, SARSA,
+Q-learning) is handed each transition it produced instead (warm-up transitions are not its own, so
+it never sees them). An agent with `end_episode()` is told when an episode ends (per-episode
+exploration decay).
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ class Agent(Protocol):
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray: ...
 
-    def update(self, batch: Batch) -> dict[str, float]: ...
+    def update(self, batch: Batch) -> dict[str, float]: ...   # or learn(transition), see the module docstring
 
 
 @dataclass
@@ -93,6 +99,9 @@ class AgentLoop:
         if self.stats.started is None:
             self.stats.started = time.perf_counter()
         if self.warming_up:
+            random_action = getattr(self.agent, "random_action", None)   # a discrete agent: one of its levels
+            if random_action is not None:
+                return random_action(self.action_rng)
             return self.action_rng.uniform(self.action_low, self.action_high)
         return self.agent.act(np.asarray(obs, dtype=np.float64))
 
@@ -113,6 +122,18 @@ class AgentLoop:
             s.last_episode_return = s.episode_return
             s.episode_returns.append(s.episode_return)
             s.episode_return = 0.0
+            end_episode = getattr(self.agent, "end_episode", None)
+            if end_episode is not None:
+                end_episode()
+        learn = getattr(self.agent, "learn", None)
+        if learn is not None:
+            if s.steps <= self.warmup_steps:      # a warm-up action: not the agent's own
+                return None
+            info = learn(t)
+            if info is not None:
+                s.updates = self.agent.updates
+                s.last_update = info
+            return info
         if s.steps < max(self.warmup_steps, 1):
             return None
         info = None

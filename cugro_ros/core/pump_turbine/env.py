@@ -91,7 +91,7 @@ class PumpTurbineEnv(gym.Env):
         air, g = self._decode(action)
         p = self.params
         r = float(reward(p, np.array([self._h]), np.array([air]), np.array([self._a_prev]))[0])
-        new_h = float(advance(p, np.array([self._h]), np.array([air]), g)[0])
+        new_h = advance(p, float(self._h), air, float(g))
         self._h_prev, self._h = self._h, new_h
         self._a_prev, self._g = air, g
         self._t += 1

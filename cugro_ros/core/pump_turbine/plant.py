@@ -98,17 +98,25 @@ class PlantParams:
         return dataclasses.replace(self, **changes)
 
 
-def advance(params: PlantParams, h: np.ndarray, air: np.ndarray, guide_vane: np.ndarray | float) -> np.ndarray:
-    """Heights one sample later (vectorised): `air` in [0, 1] (valve opening), `guide_vane` in m."""
+def _clip_number(x: float, low: float, high: float) -> float:
+    return low if x < low else high if x > high else x
+
+
+def advance(params: PlantParams, h, air, guide_vane):
+    """Heights one sample later: `air` in [0, 1] (valve opening), `guide_vane` in m. Vectorised over
+    arrays; plain numbers in, a plain number out (the env's one plant, about 20x faster than 0-d arrays)."""
     n = max(1, int(round(params.substeps_per_s * params.sample_time)))
     dt = params.sample_time / n
-    gap = (np.asarray(guide_vane, dtype=float) - params.g_min) / (params.g_max - params.g_min)
+    if all(isinstance(x, (int, float)) for x in (h, air, guide_vane)):
+        clip, h, air, guide_vane = _clip_number, float(h), float(air), float(guide_vane)
+    else:
+        clip, h, guide_vane = np.clip, np.asarray(h, dtype=float), np.asarray(guide_vane, dtype=float)
+    gap = (guide_vane - params.g_min) / (params.g_max - params.g_min)
     leak = params.r_leak * (1.0 + params.gap_gain * gap)
-    push = params.r_air * np.clip(air, 0.0, 1.0) ** params.n_valve
-    h = np.asarray(h, dtype=float)
+    push = params.r_air * clip(air, 0.0, 1.0) ** params.n_valve
     for _ in range(n):
         rise = leak * (h / params.h_max) ** params.n_leak if params.n_leak else leak
-        h = np.clip(h + dt * (rise - push), 0.0, params.h_max)
+        h = clip(h + dt * (rise - push), 0.0, params.h_max)
     return h
 
 

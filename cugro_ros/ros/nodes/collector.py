@@ -181,8 +181,10 @@ class CollectorNode(Node):
         docs = {
             "profile": "collection profile: a name (config/collect_<name>.yaml: test, demo, cpu, paper) or a YAML "
                        "path" + later,
-            "agent": "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac, td3, or pid / "
-                     "hysteresis (pump_turbine: its calibrated controllers with exploration noise)" + later,
+            "agent": "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac, td3, the seed-002 "
+                     "agents dqn / q_learning / sarsa (discrete: the two ends of a 1-D action range) and ac / ppo / "
+                     "trpo, or pid / hysteresis (pump_turbine: its calibrated controllers with exploration noise)"
+                     + later,
             "steps_per_task": "env steps (= dataset size) per task; 0: the profile's" + later,
             "warmup_steps": "uniform-random steps before updates start; -1: the profile's" + later,
             "seed": "base seed: the agent of task k is seeded with seed + 100000 k; give the simulator the same "
@@ -199,7 +201,7 @@ class CollectorNode(Node):
                   "max_tasks": (0, 10**6), "diagnostics_period_s": (0.01, 3600.0), "log_period_s": (0.1, 3600.0)}
         return CollectorParams(**common.declare_parameters(
             self, CollectorParams(), docs, ranges, read_only=("next_task_service", "diagnostics_period_s"),
-            constraints={"agent": "'' | auto | sac | td3"}))
+            constraints={"agent": "'' | auto | " + " | ".join(AGENTS)}))
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in FIELDS}

@@ -1,0 +1,183 @@
+"""What the thesis's actor-critic agents (seed 002, Sec. 2.2.2: AC, TRPO, PPO) share: a Gaussian
+actor pi(A | S; theta), a state-value critic V(S; phi), the rollout they collect on-policy and the
+advantages they compute from it.
+
+Networks (Sec. 3.5.2, the parameter counts of Table 5 reproduced exactly):
+- critic V: observation -> two hidden layers of N_c (ReLU) -> one output: N_c^2 + 5 N_c + 1 (NN3.5: 1,185);
+- actor: observation -> two hidden layers of N_a -> a mean and a standard deviation per action
+  dimension: N_a^2 + 6 N_a + 2 for one action (NN3.5: 1,218). The mean goes through tanh, the
+  standard deviation through softplus (the thesis names a "softmax" layer: a positive output is
+  what it needs; softplus is ours).
+
+The Gaussian lives in the normalised action space u in [-1, 1]^A; the env action is
+clip(scale u + bias) inside the bounds. The log-probabilities are those of the unclipped u, which the
+agent keeps from its own `act` (the loop then hands it the transition with the same observation);
+a transition whose action the agent did not draw (another driver) is read back through the
+inverse map.
+
+Driving: `act(obs)` draws, `learn(transition)` appends to the rollout and updates once the rollout
+holds `horizon` transitions (AgentLoop calls it in place of minibatch updates).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from cugro_ros.core.agents.networks import action_scaling, mlp, seeded_init
+from cugro_ros.core.simulation import Transition
+
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+class GaussianActor(nn.Module):
+    """pi(u | s) = N(tanh(m(s)), softplus(sigma(s))^2) per action dimension (Fig. 12)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, width: int, min_std: float = 1e-3):
+        super().__init__()
+        self.act_dim = act_dim
+        self.min_std = min_std
+        self.net = mlp(obs_dim, 2 * act_dim, (width, width))
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.net(obs)
+        mean = torch.tanh(out[:, :self.act_dim])
+        std = F.softplus(out[:, self.act_dim:]) + self.min_std
+        return mean, std
+
+
+def gaussian_log_prob(u: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """log N(u; mean, std^2) summed over action dimensions, (B,)."""
+    return (-0.5 * ((u - mean) / std) ** 2 - torch.log(std) - 0.5 * LOG_2PI).sum(dim=1)
+
+
+def gaussian_entropy(std: torch.Tensor) -> torch.Tensor:
+    """H[N(., std^2)] summed over action dimensions, (B,)."""
+    return (torch.log(std) + 0.5 * (1.0 + LOG_2PI)).sum(dim=1)
+
+
+def value_network(obs_dim: int, width: int) -> nn.Module:
+    """V(s) (Fig. 11)."""
+    return mlp(obs_dim, 1, (width, width))
+
+
+@dataclass
+class Rollout:
+    """The transitions of one update, as tensors: u is the normalised action the actor drew."""
+
+    obs: torch.Tensor        # (T, obs_dim)
+    u: torch.Tensor          # (T, act_dim)
+    rewards: torch.Tensor    # (T,)
+    next_obs: torch.Tensor   # (T, obs_dim)
+    terminated: torch.Tensor  # (T,) 1.0: no bootstrap
+    ends: torch.Tensor       # (T,) 1.0 where an episode ends (terminated or truncated): advantages stop
+
+
+def gae(rewards: torch.Tensor, values: torch.Tensor, next_values: torch.Tensor, terminated: torch.Tensor,
+        ends: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
+    """Generalised advantage estimates (Schulman et al. 2016; MATLAB's default for PPO and TRPO):
+    delta_t = r_t + gamma (1 - terminated_t) V(s'_t) - V(s_t);  D_t = delta_t + gamma lam (1 - end_t) D_{t+1}.
+    lam = 1 gives D_t = G_t - V(S_t) with G_t the return bootstrapped at the rollout's end (Eq. 29)."""
+    deltas = rewards + gamma * (1.0 - terminated) * next_values - values
+    advantages = torch.zeros_like(rewards)
+    running = torch.zeros(())
+    for i in range(rewards.shape[0] - 1, -1, -1):
+        running = deltas[i] + gamma * lam * (1.0 - ends[i]) * running
+        advantages[i] = running
+    return advantages
+
+
+class OnPolicyAgent:
+    """Acting, the rollout and the networks of AC / PPO / TRPO; subclasses give `update_from(rollout)`."""
+
+    kind = ""
+
+    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config, seed: int = 0):
+        self.config = cfg = config
+        self.action_low = np.asarray(action_low, dtype=np.float64).reshape(-1)
+        self.action_high = np.asarray(action_high, dtype=np.float64).reshape(-1)
+        scale, bias = action_scaling(self.action_low, self.action_high)
+        self.scale, self.bias = scale.double().numpy(), bias.double().numpy()
+        with seeded_init(seed):
+            self.actor = GaussianActor(obs_dim, act_dim, cfg.actor_width)
+            self.critic = value_network(obs_dim, cfg.critic_width)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, weight_decay=cfg.l2,
+                                                 foreach=True)
+        self.generator = torch.Generator().manual_seed(seed)
+        self._drawn: tuple[np.ndarray, np.ndarray] | None = None   # (obs, u) of the last act()
+        self._steps: list[tuple] = []
+        self.updates = 0
+
+    # -- acting ------------------------------------------------------------------------------------
+    def to_action(self, u: np.ndarray) -> np.ndarray:
+        return np.clip(self.scale * u + self.bias, self.action_low, self.action_high)
+
+    def to_u(self, action: np.ndarray) -> np.ndarray:
+        return (np.asarray(action, dtype=np.float64).reshape(-1) - self.bias) / np.where(self.scale == 0, 1, self.scale)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        o = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
+        mean, std = self.actor(o)
+        if deterministic:
+            return self.to_action(mean[0].double().numpy())
+        u = (mean + std * torch.randn(mean.shape, generator=self.generator))[0].double().numpy()
+        self._drawn = (np.asarray(obs, dtype=np.float64).copy(), u)
+        return self.to_action(u)
+
+    def update(self, batch) -> dict[str, float]:
+        raise TypeError(f"{self.kind} learns on-policy from its rollout (learn), not from replay minibatches")
+
+    # -- the rollout ---------------------------------------------------------------------------------
+    def learn(self, t: Transition) -> dict[str, float] | None:
+        drawn = self._drawn
+        if drawn is not None and np.array_equal(drawn[0], np.asarray(t.obs, dtype=np.float64)):
+            u = drawn[1]
+        else:
+            u = self.to_u(t.action)
+        self._drawn = None
+        self._steps.append((np.asarray(t.obs, np.float32), u.astype(np.float32), float(t.reward),
+                            np.asarray(t.next_obs, np.float32), float(t.terminated), float(t.done)))
+        if len(self._steps) < self.config.horizon and not (t.done and self.config.update_at_episode_end):
+            return None
+        obs, us, rewards, next_obs, terminated, ends = zip(*self._steps, strict=True)
+        self._steps = []
+        rollout = Rollout(torch.as_tensor(np.stack(obs)), torch.as_tensor(np.stack(us)),
+                          torch.as_tensor(rewards, dtype=torch.float32), torch.as_tensor(np.stack(next_obs)),
+                          torch.as_tensor(terminated, dtype=torch.float32), torch.as_tensor(ends, dtype=torch.float32))
+        rollout.ends[-1] = 1.0      # the rollout's last step: bootstrapped from V(s'), nothing after it
+        info = self.update_from(rollout)
+        self.updates += 1
+        return info
+
+    def advantages(self, r: Rollout) -> tuple[torch.Tensor, torch.Tensor]:
+        """(advantages D_t, critic targets D_t + V(S_t)) under the current critic."""
+        with torch.no_grad():
+            values = self.critic(r.obs).squeeze(1)
+            next_values = self.critic(r.next_obs).squeeze(1)
+            adv = gae(r.rewards, values, next_values, r.terminated, r.ends, self.config.gamma, self.config.gae_lambda)
+        return adv, adv + values
+
+    def critic_step(self, obs: torch.Tensor, returns: torch.Tensor) -> float:
+        """Eq. 31: minimise (G_t - V(S_t; phi))^2."""
+        loss = ((returns - self.critic(obs).squeeze(1)) ** 2).mean()
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_optimizer.step()
+        return loss.item()
+
+    def update_from(self, rollout: Rollout) -> dict[str, float]:
+        raise NotImplementedError
+
+
+def check_common(cfg, name: str) -> None:
+    if not (cfg.actor_width >= 1 and cfg.critic_width >= 1 and cfg.critic_lr > 0 and cfg.horizon >= 1
+            and 0 <= cfg.gamma <= 1 and 0 <= cfg.gae_lambda <= 1 and cfg.entropy_weight >= 0 and cfg.l2 >= 0
+            and cfg.batch_size >= 1):
+        raise ValueError(f"{name}: widths, horizon, batch_size >= 1, critic_lr > 0, gamma and gae_lambda in "
+                         f"[0, 1], entropy_weight, l2 >= 0 needed, got {cfg}")

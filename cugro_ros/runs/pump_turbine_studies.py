@@ -1,0 +1,318 @@
+"""The thesis's studies on the blow-out plant (seed 002, Sec. 3.6 and Ch. 4), as experiments over seeds.
+
+    run_study("algorithms", out="runs/pt/algorithms", seeds=[0, 1, 2], episodes=600)
+
+A study is a list of experiments (an agent, its hyperparameter overrides, the set-up); each runs for
+every seed. Every finished run is written at once to OUT/runs/<experiment>_seed<S>.json (a rerun
+skips it: a killed study resumes), then OUT/study.json gathers them: per experiment the runs, the
+mean and spread of the best 15-episode average and of the episodes to each Table 6 threshold (with
+how many seeds reached it), and the learnable parameters of its networks. PNGs: the training curves
+(mean and min-max band over seeds), and for the network and hyperparameter studies the episodes to
+threshold against the parameters / the varied value (Figs. 19-28). Every run's trained policy is
+also run on the unseen initial heights and guide-vane openings of Tables 19-20 (six deterministic
+episodes; the `validation` study is the thesis's pair, DQN D1.11 and PPO C1.5).
+
+Names follow the thesis's experiment names where one exists (D1.11, C4.6, ...).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cugro_ros.core.files import write_json_atomic
+from cugro_ros.core.pump_turbine.training import THRESHOLDS, evaluate, threshold_returns, train, variant_of
+
+VALIDATION_HEIGHTS = (0.16, 0.4, 0.65)        # Table 19
+VALIDATION_OPENINGS = (0.006, 0.014, 0.034)   # Table 20
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    agent: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+    variant: str | None = None
+    sample_time: float = 1.0
+    axis: float | None = None          # the x value of the study's summary plot (parameters, learning rate...)
+    label: str = ""
+
+    @property
+    def set_up(self) -> str:
+        return self.variant or variant_of(self.agent)
+
+
+def _q1(n: int) -> dict[str, Any]:
+    return {"layout": "q1", "width": n}
+
+
+def _q2(n: int) -> dict[str, Any]:
+    return {"layout": "q2", "width": n}
+
+
+def _ac(n: int) -> dict[str, Any]:
+    return {"actor_width": n, "critic_width": n}
+
+
+def learnable_parameters(e: Experiment) -> int:
+    """The experiment's networks' parameters as the thesis counts them (the critic for value-based
+    agents, the actor for actor-critic ones: Figs. 19-21's x axis)."""
+    from cugro_ros.core.agents.networks import mlp
+    from cugro_ros.core.agents.on_policy import GaussianActor
+    from cugro_ros.core.agents.value_based import QCritic1, count_parameters
+
+    o = e.overrides
+    if e.agent in ("dqn", "q_learning", "sarsa"):
+        n = o.get("width", 32)
+        return count_parameters(QCritic1(2, 1, n) if o.get("layout", "q2") == "q1" else mlp(2, 2, (n, n)))
+    return count_parameters(GaussianActor(3 if e.set_up == "extended" else 2, 2 if e.set_up == "extended" else 1,
+                                          o.get("actor_width", 32)))
+
+
+def studies() -> dict[str, list[Experiment]]:
+    """Every study, as the thesis's tables define its experiments (Tables 8-18, 21)."""
+    q1_widths = (64, 32, 16, 8, 4, 2, 1)                     # NN1.1 .. NN1.7 (N_c2)
+    q2_widths = (256, 128, 64, 32, 16, 8, 4, 2)              # NN2.1 .. NN2.8
+    ac_widths = (256, 128, 64, 48, 32, 24, 16, 8, 4, 2)      # NN3.1 .. NN3.10
+    network = (
+        [Experiment(f"D1.{i + 1}", "dqn", _q1(n), label=f"q1 NN1.{i + 1}") for i, n in enumerate(q1_widths)]
+        + [Experiment(f"D1.{i + 8}", "dqn", _q2(n), label=f"q2 NN2.{i + 1}") for i, n in enumerate(q2_widths)]
+        + [Experiment(f"C1.{i + 1}", "ppo", _ac(n), label=f"NN3.{i + 1}") for i, n in enumerate(ac_widths)])
+    lr_q1 = (1e-1, 5e-2, 1e-2, 5e-3, 1e-3, 5e-4, 1e-4, 5e-5, 1e-5)                       # Table 11
+    lr_q2 = (1e-1, 5e-2, 1e-2, 5e-3, 2.5e-3, 1e-3, 7.5e-4, 5e-4, 1e-4, 5e-5, 1e-5)       # Table 12
+    lr_grid = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)                                           # Table 13
+    epsilons = (1.0, 0.9, 0.7, 0.5, 0.3, 0.1, 0.01)                                     # Table 14
+    entropy = (0.0, 0.01, 0.05, 0.1, 0.15, 0.2, 0.5, 0.7, 0.9)                          # Table 15
+    decays = (5e-3, 1e-3, 5e-4, 1e-4, 7.5e-5, 5e-5, 1e-5)                              # Table 16
+    hyper = (
+        [Experiment(f"D2.{i + 1}", "dqn", {**_q1(8), "lr": lr}, axis=lr, label="q1 lr") for i, lr in enumerate(lr_q1)]
+        + [Experiment(f"D2.{i + 10}", "dqn", {**_q2(32), "lr": lr}, axis=lr, label="q2 lr")
+           for i, lr in enumerate(lr_q2)]
+        + [Experiment(f"C2.{5 * i + j + 1}", "ppo", {**_ac(32), "actor_lr": a, "critic_lr": c}, axis=c,
+                      label=f"actor lr {a:g}") for i, a in enumerate(lr_grid) for j, c in enumerate(lr_grid)]
+        + [Experiment(f"D3.{i + 1}", "dqn", {**_q2(32), "epsilon": e}, axis=e, label="epsilon")
+           for i, e in enumerate(epsilons)]
+        + [Experiment(f"C3.{i + 1}", "ppo", {**_ac(32), "entropy_weight": w}, axis=w, label="entropy weight")
+           for i, w in enumerate(entropy)]
+        + [Experiment(f"D3.{i + 8}", "dqn", {**_q2(32), "epsilon_decay": d}, axis=d, label="epsilon decay")
+           for i, d in enumerate(decays)])
+    algorithms = (                                                                       # Tables 17-18
+        [Experiment("D4.1", "q_learning", {**_q1(8), "lr": 1e-4}),
+         Experiment("D4.2", "q_learning", {**_q2(32), "lr": 1e-4}),
+         Experiment("D4.3", "sarsa", {**_q1(8), "lr": 1e-3}), Experiment("D4.4", "sarsa", {**_q2(32), "lr": 1e-4}),
+         Experiment("D4.5", "dqn", {**_q1(8), "lr": 1e-3}), Experiment("D4.6", "dqn", {**_q2(32), "lr": 1e-3}),
+         Experiment("C4.1", "ac", {**_ac(256), "actor_lr": 1e-3, "critic_lr": 1e-3}),
+         Experiment("C4.2", "ac", {**_ac(32), "actor_lr": 1e-3, "critic_lr": 1e-3}),
+         Experiment("C4.3", "trpo", {**_ac(256), "critic_lr": 1e-4}),
+         Experiment("C4.4", "trpo", {**_ac(32), "critic_lr": 1e-4}),
+         Experiment("C4.5", "ppo", {**_ac(256), "actor_lr": 1e-3, "critic_lr": 1e-4}),
+         Experiment("C4.6", "ppo", {**_ac(32), "actor_lr": 1e-3, "critic_lr": 1e-4}),
+         # ours, not the thesis's: the PPO that learns within our episode budget (critic lr 1e-3,
+         # advantages normalised per rollout, entropy weight 1 %)
+         Experiment("C4.6-ours", "ppo", {**_ac(32), "actor_lr": 1e-3, "critic_lr": 1e-3,
+                                         "normalize_advantages": True, "entropy_weight": 0.01},
+                    label="ours: critic lr 1e-3, normalised advantages, entropy 1 %")])
+    validation = [Experiment("D1.11", "dqn", _q2(32)), Experiment("C1.5", "ppo", _ac(32))]
+    extended = [Experiment("C5.1", "ppo", _ac(256), variant="extended", sample_time=0.25)]        # Table 21
+    return {"network": network, "hyper": hyper, "algorithms": algorithms, "validation": validation,
+            "extended": extended}
+
+
+def _stats(values: list[float]) -> dict[str, Any]:
+    if not values:
+        return {"mean": None, "std": None, "min": None, "max": None}
+    a = np.asarray(values, dtype=float)
+    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0,
+            "min": float(a.min()), "max": float(a.max())}
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Best 15-episode average and episodes to each threshold over the seeds (unreached runs counted apart)."""
+    out: dict[str, Any] = {"best_average": _stats([r["best_average"] for r in runs]), "episodes_to": {}}
+    for p in THRESHOLDS:
+        key = f"{int(round(p * 100))}"
+        reached = [r["episodes_to"][key] for r in runs if r["episodes_to"][key] is not None]
+        out["episodes_to"][key] = {**_stats(reached), "reached": len(reached), "of": len(runs)}
+    return out
+
+
+def _run_one(args: tuple) -> dict[str, Any]:
+    """One (experiment, seed) run in a worker process (one torch thread)."""
+    experiment, seed, episodes, path, validate = args
+    import torch
+
+    torch.set_num_threads(1)
+    result = train(experiment.agent, episodes, seed=seed, overrides=experiment.overrides,
+                   variant=experiment.variant, sample_time=experiment.sample_time)
+    doc = {"experiment": experiment.name, **result.to_dict()}
+    if validate:      # Tables 19-20: the trained policy on initial heights and openings it never saw
+        doc["validation"] = {
+            "heights": {f"{h}": _brief(evaluate(result.agent, experiment.set_up, h_init=h))
+                        for h in VALIDATION_HEIGHTS},
+            "openings": {f"{g}": _brief(evaluate(result.agent, experiment.set_up, guide_vane=g))
+                         for g in VALIDATION_OPENINGS}}
+    write_json_atomic(path, doc)
+    return doc
+
+
+def run_study(name: str, out: str | os.PathLike, seeds: list[int], episodes: int,
+              only: list[str] | None = None, jobs: int = 1, log: Callable[[str], None] = print,
+              continuous_episodes: int | None = None) -> dict[str, Any]:
+    """Run study `name` (resuming from OUT/runs/), write OUT/study.json and the plots; returns the document.
+    `episodes` per run, `continuous_episodes` (default: the same) for the continuous and extended set-ups."""
+    all_studies = studies()
+    if name not in all_studies:
+        raise ValueError(f"unknown study {name!r}; known: {sorted(all_studies)}")
+    experiments = [e for e in all_studies[name] if not only or e.name in only]
+    if only and len(experiments) != len(set(only)):
+        known = [e.name for e in all_studies[name]]
+        raise ValueError(f"study {name}: unknown experiment(s) {sorted(set(only) - set(known))}; known: {known}")
+    out = Path(out)
+    budget = {e.name: episodes if e.set_up == "discrete" else (continuous_episodes or episodes) for e in experiments}
+    todo, done = [], {}
+    for e in experiments:
+        for s in seeds:
+            path = out / "runs" / f"{e.name}_seed{s}.json"
+            if path.exists():
+                doc = json.loads(path.read_text())
+                if len(doc["returns"]) == budget[e.name]:
+                    done[(e.name, s)] = doc
+                    continue
+            todo.append((e, s, budget[e.name], path, e.set_up != "extended"))
+    log(f"[study {name}] {len(experiments)} experiment(s) x {len(seeds)} seed(s), {sorted(set(budget.values()))} "
+        f"episodes per run: "
+        f"{len(done)} done, {len(todo)} to run ({jobs} job(s))")
+    if jobs > 1 and len(todo) > 1:
+        import multiprocessing
+
+        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+            for doc in pool.imap_unordered(_run_one, todo):
+                done[(doc["experiment"], doc["seed"])] = doc
+                log(_line(doc))
+    else:
+        for item in todo:
+            doc = _run_one(item)
+            done[(doc["experiment"], doc["seed"])] = doc
+            log(_line(doc))
+    document: dict[str, Any] = {"study": name, "episodes": budget, "seeds": seeds,
+                                "thresholds": {v: {f"{int(round(p * 100))}": round(x, 3) for p, x in
+                                                   threshold_returns(v).items()} for v in ("discrete", "continuous")},
+                                "experiments": {}}
+    for e in experiments:
+        runs = [done[(e.name, s)] for s in seeds]
+        document["experiments"][e.name] = {
+            "agent": e.agent, "set_up": e.set_up, "overrides": e.overrides, "sample_time": e.sample_time,
+            "label": e.label, "axis": e.axis, "learnable_parameters": learnable_parameters(e),
+            "summary": summarise(runs), "runs": [{k: v for k, v in r.items() if k != "experiment"} for r in runs]}
+        if all("validation" in r for r in runs):
+            document["experiments"][e.name]["validation"] = validation_summary(runs)
+    write_json_atomic(out / "study.json", document)
+    plot_study(document, out)
+    return document
+
+
+def _line(doc: dict[str, Any]) -> str:
+    reached = ", ".join(f"{k} %: {v if v is not None else '-'}" for k, v in doc["episodes_to"].items())
+    return (f"  {doc['experiment']} seed {doc['seed']}: best 15-episode average {doc['best_average']:.2f}, "
+            f"episodes to {reached} ({doc['wall_s']:.0f} s)")
+
+
+def validation_summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per unseen set-up: the return over seeds and how many seeds held the level in the band."""
+    out: dict[str, Any] = {}
+    for kind in ("heights", "openings"):
+        for key in runs[0]["validation"][kind]:
+            rows = [r["validation"][kind][key] for r in runs]
+            out[f"{kind[:-1]} {key}"] = {"return": _stats([x["return"] for x in rows]),
+                                         "held_band": sum(bool(x["held_band"]) for x in rows), "of": len(rows)}
+    return out
+
+
+def _brief(ev: dict[str, Any]) -> dict[str, Any]:
+    return {"return": ev["return"], "held_band": ev["held_band"], "reached_band_at_s": ev["reached_band_at_s"],
+            "heights": [round(h, 4) for h in ev["heights"]]}
+
+
+def plot_study(document: dict[str, Any], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cugro_ros.core.pump_turbine.training import moving_average
+
+    paths = []
+    exps = document["experiments"]
+    groups: dict[str, list[str]] = {}
+    for name, e in exps.items():
+        title = e["label"] if document["study"] == "hyper" else f"{e['agent']} ({e['set_up']})"
+        groups.setdefault(title, []).append(name)
+    cols = min(3, len(groups))
+    rows = math.ceil(len(groups) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 3.6 * rows), squeeze=False)
+    for ax, (title, names) in zip(axes.flat, groups.items(), strict=False):
+        for name in names:
+            curves = np.stack([moving_average(r["returns"]) for r in exps[name]["runs"]])
+            x = np.arange(1, curves.shape[1] + 1)
+            line, = ax.plot(x, curves.mean(0), lw=1, label=f"{name} {exps[name]['label']}".strip())
+            ax.fill_between(x, curves.min(0), curves.max(0), color=line.get_color(), alpha=0.2)
+        set_up = exps[names[0]]["set_up"]
+        levels = document["thresholds"]["discrete" if set_up == "discrete" else "continuous"]
+        ax.axhline(levels["95"], color="k", ls="--", lw=0.8, label="95 % of the optimum")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("episode")
+        ax.set_ylabel("15-episode average return")
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(groups):]:
+        ax.axis("off")
+    fig.tight_layout()
+    path = out / f"{document['study']}_curves.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    paths.append(path)
+    if document["study"] in ("network", "hyper"):
+        fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 3.6), squeeze=False)
+        for ax, (title, names) in zip(axes.flat, groups.items(), strict=True):
+            for p in ("90", "95", "98", "99"):
+                xs, ys = [], []
+                for name in names:
+                    e = exps[name]
+                    value = e["summary"]["episodes_to"][p]["mean"]
+                    if value is not None:
+                        xs.append(e["learnable_parameters"] if document["study"] == "network" else e["axis"])
+                        ys.append(value)
+                ax.plot(xs, ys, "o-", ms=3, lw=1, label=f"{p} %")
+            ax.set_xscale("log")
+            ax.set_xlabel("learnable parameters" if document["study"] == "network" else title)
+            ax.set_ylabel("episodes to threshold (mean over seeds that reached it)")
+            ax.set_title(title, fontsize=9)
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = out / f"{document['study']}_episodes_to_threshold.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def markdown_table(document: dict[str, Any]) -> str:
+    """Per experiment: agent, network, best average (mean +- std), episodes to 95 % (mean, reached/seeds)."""
+    lines = ["| experiment | agent | set-up | parameters | best 15-episode average | episodes to 95 % | to 99 % |",
+             "|---|---|---|---|---|---|---|"]
+    for name, e in document["experiments"].items():
+        s = e["summary"]
+
+        def to(p: str, s=s) -> str:
+            t = s["episodes_to"][p]
+            return f"{t['mean']:.0f} ({t['reached']}/{t['of']})" if t["mean"] is not None else f"- (0/{t['of']})"
+
+        lines.append(f"| {name} | {e['agent']} | {e['set_up']} | {e['learnable_parameters']} | "
+                     f"{s['best_average']['mean']:.2f} +- {s['best_average']['std']:.2f} | {to('95')} | {to('99')} |")
+    return "\n".join(lines)
