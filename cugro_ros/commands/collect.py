@@ -38,8 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agent", choices=["auto", *AGENT_KINDS], default=None,
                         help="override the agent (auto: td3 for halfcheetah_vel, sac otherwise; gac: the Generative "
                         "Actor Critic; dqn, q_learning, sarsa: discrete actions, the two ends of a 1-D action "
-                        "range; ac, ppo, trpo: the thesis's actor-critic agents; pid: the pump-turbine's calibrated controller with exploration noise; "
-                        "hysteresis: its two-point controller)")
+                        "range; ac, ppo, trpo: the thesis's actor-critic agents; pid: the pump-turbine's calibrated "
+                        "controller with exploration noise; hysteresis: its two-point controller)")
     parser.add_argument("--transport", choices=["inprocess", "ros"], default="inprocess",
                         help="inprocess: step the env here; ros: run the simulator and collector nodes "
                         "(install/cugro_ros/lib/cugro_ros, source install/setup.bash first) over topics")
