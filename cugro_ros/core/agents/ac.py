@@ -15,8 +15,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
 from cugro_ros.core.agents.on_policy import OnPolicyAgent, Rollout, check_common, gaussian_entropy, gaussian_log_prob
 
 
@@ -42,12 +40,7 @@ class ACConfig:
 
 class AC(OnPolicyAgent):
     kind = "ac"
-
-    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config: ACConfig | None = None,
-                 seed: int = 0):
-        super().__init__(obs_dim, act_dim, action_low, action_high, config or ACConfig(), seed)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=self.config.actor_lr,
-                                                weight_decay=self.config.l2, foreach=True)
+    config_class = ACConfig
 
     def update_from(self, r: Rollout) -> dict[str, float]:
         adv, returns = self.advantages(r)                                   # D_t, G_t

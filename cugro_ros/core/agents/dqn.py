@@ -17,12 +17,11 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
-from cugro_ros.core.agents.networks import seeded_init, soft_update
+from cugro_ros.core.agents.networks import soft_update
 from cugro_ros.core.agents.replay import Batch
-from cugro_ros.core.agents.value_based import DiscreteActions, EpsilonGreedy, QValues
+from cugro_ros.core.agents.value_based import EpsilonGreedy, ValueBasedAgent
 
 
 @dataclass(frozen=True)
@@ -51,47 +50,13 @@ class DQNConfig:
         EpsilonGreedy(self.epsilon, self.epsilon_decay, self.epsilon_min, self.epsilon_decay_per)
 
 
-class DQN:
+class DQN(ValueBasedAgent):
     kind = "dqn"
+    config_class = DQNConfig
 
-    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config: DQNConfig | None = None,
-                 seed: int = 0):
-        self.config = cfg = config or DQNConfig()
-        self.actions = DiscreteActions(act_dim, action_low, action_high, cfg.levels)
-        self.exploration = EpsilonGreedy(cfg.epsilon, cfg.epsilon_decay, cfg.epsilon_min, cfg.epsilon_decay_per)
-        self.epsilon = cfg.epsilon
-        with seeded_init(seed):
-            self.q = QValues(cfg.layout, obs_dim, self.actions.n, cfg.width, self.actions.codes)
-        self.q_net = self.q.net
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
         self.target_net = copy.deepcopy(self.q_net)
-        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=cfg.lr, weight_decay=cfg.l2, foreach=True)
-        self.rng = np.random.default_rng(seed)
-        self.updates = 0
-
-    @torch.no_grad()
-    def greedy_index(self, obs: np.ndarray) -> int:
-        o = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
-        return int(self.q(self.q_net, o).argmax(dim=1)[0])
-
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Eq. 16: a random action with probability epsilon, else argmax_a Q(s, a); the decay of Eq. 17
-        follows each exploring step (or episode, `epsilon_decay_per`)."""
-        if deterministic:
-            return self.actions.value(self.greedy_index(obs))
-        if self.rng.random() < self.epsilon:
-            index = int(self.rng.integers(self.actions.n))
-        else:
-            index = self.greedy_index(obs)
-        if self.exploration.per == "step":
-            self.epsilon = self.exploration.after(self.epsilon)
-        return self.actions.value(index)
-
-    def random_action(self, rng: np.random.Generator) -> np.ndarray:
-        return self.actions.random(rng)
-
-    def end_episode(self) -> None:
-        if self.exploration.per == "episode":
-            self.epsilon = self.exploration.after(self.epsilon)
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg = self.config

@@ -96,9 +96,10 @@ class OnPolicyAgent:
     """Acting, the rollout and the networks of AC / PPO / TRPO; subclasses give `update_from(rollout)`."""
 
     kind = ""
+    config_class: type = type(None)       # the subclass's hyperparameter dataclass (its defaults when config is None)
 
-    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config, seed: int = 0):
-        self.config = cfg = config
+    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config=None, seed: int = 0):
+        self.config = cfg = config or self.config_class()
         self.action_low = np.asarray(action_low, dtype=np.float64).reshape(-1)
         self.action_high = np.asarray(action_high, dtype=np.float64).reshape(-1)
         scale, bias = action_scaling(self.action_low, self.action_high)
@@ -108,6 +109,9 @@ class OnPolicyAgent:
             self.critic = value_network(obs_dim, cfg.critic_width)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, weight_decay=cfg.l2,
                                                  foreach=True)
+        # AC and PPO step the actor with Adam; TRPO (no actor_lr) takes its own natural-gradient step
+        self.actor_optimizer = (torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, weight_decay=cfg.l2,
+                                                 foreach=True) if hasattr(cfg, "actor_lr") else None)
         self.generator = torch.Generator().manual_seed(seed)
         self._drawn: tuple[np.ndarray, np.ndarray] | None = None   # (obs, u) of the last act()
         self._steps: list[tuple] = []

@@ -54,12 +54,7 @@ def clipped_surrogate(ratio: torch.Tensor, adv: torch.Tensor, clip: float) -> to
 
 class PPO(OnPolicyAgent):
     kind = "ppo"
-
-    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config: PPOConfig | None = None,
-                 seed: int = 0):
-        super().__init__(obs_dim, act_dim, action_low, action_high, config or PPOConfig(), seed)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=self.config.actor_lr,
-                                                weight_decay=self.config.l2, foreach=True)
+    config_class = PPOConfig
 
     def update_from(self, r: Rollout) -> dict[str, float]:
         cfg = self.config

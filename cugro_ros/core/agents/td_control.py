@@ -22,8 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cugro_ros.core.agents.networks import seeded_init
-from cugro_ros.core.agents.value_based import DiscreteActions, EpsilonGreedy, QValues
+from cugro_ros.core.agents.value_based import EpsilonGreedy, ValueBasedAgent
 from cugro_ros.core.simulation import Transition
 
 
@@ -60,46 +59,7 @@ class SARSAConfig(TDControlConfig):
     epsilon: float = 0.01            # Table 17
 
 
-class _TDControl:
-    kind = ""
-
-    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config: TDControlConfig, seed: int = 0):
-        self.config = cfg = config
-        self.actions = DiscreteActions(act_dim, action_low, action_high, cfg.levels)
-        self.exploration = EpsilonGreedy(cfg.epsilon, cfg.epsilon_decay, cfg.epsilon_min, cfg.epsilon_decay_per)
-        self.epsilon = cfg.epsilon
-        with seeded_init(seed):
-            self.q = QValues(cfg.layout, obs_dim, self.actions.n, cfg.width, self.actions.codes)
-        self.q_net = self.q.net
-        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=cfg.lr, weight_decay=cfg.l2, foreach=True)
-        self.rng = np.random.default_rng(seed)
-        self.updates = 0
-
-    @torch.no_grad()
-    def q_values(self, obs: np.ndarray) -> torch.Tensor:
-        return self.q(self.q_net, torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0]
-
-    def explore_index(self, obs: np.ndarray) -> int:
-        """Eq. 16 (no decay: `act` decays)."""
-        if self.rng.random() < self.epsilon:
-            return int(self.rng.integers(self.actions.n))
-        return int(self.q_values(obs).argmax())
-
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        if deterministic:
-            return self.actions.value(int(self.q_values(obs).argmax()))
-        index = self.explore_index(obs)
-        if self.exploration.per == "step":
-            self.epsilon = self.exploration.after(self.epsilon)
-        return self.actions.value(index)
-
-    def random_action(self, rng: np.random.Generator) -> np.ndarray:
-        return self.actions.random(rng)
-
-    def end_episode(self) -> None:
-        if self.exploration.per == "episode":
-            self.epsilon = self.exploration.after(self.epsilon)
-
+class _TDControl(ValueBasedAgent):
     def td_step(self, t: Transition, bootstrap: float) -> dict[str, float]:
         """Eq. 25 for one transition with target R + gamma * bootstrap."""
         obs = torch.as_tensor(t.obs, dtype=torch.float32).reshape(1, -1)
@@ -119,10 +79,7 @@ class _TDControl:
 
 class QLearning(_TDControl):
     kind = "q_learning"
-
-    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config: QLearningConfig | None = None,
-                 seed: int = 0):
-        super().__init__(obs_dim, act_dim, action_low, action_high, config or QLearningConfig(), seed)
+    config_class = QLearningConfig
 
     def learn(self, t: Transition) -> dict[str, float]:
         bootstrap = 0.0 if t.terminated else float(self.q_values(t.next_obs).max())   # max_A Q(S', A)
@@ -131,11 +88,11 @@ class QLearning(_TDControl):
 
 class SARSA(_TDControl):
     kind = "sarsa"
+    config_class = SARSAConfig
 
-    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config: SARSAConfig | None = None,
-                 seed: int = 0):
-        super().__init__(obs_dim, act_dim, action_low, action_high, config or SARSAConfig(), seed)
-        self.pending: Transition | None = None
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.pending: Transition | None = None   # the transition waiting for its A'
 
     def learn(self, t: Transition) -> dict[str, float] | None:
         info = None

@@ -73,10 +73,10 @@ def conjugate_gradient(fvp, g: torch.Tensor, iterations: int) -> torch.Tensor:
 
 class TRPO(OnPolicyAgent):
     kind = "trpo"
+    config_class = TRPOConfig
 
-    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config: TRPOConfig | None = None,
-                 seed: int = 0):
-        super().__init__(obs_dim, act_dim, action_low, action_high, config or TRPOConfig(), seed)
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
         self.params = list(self.actor.parameters())
 
     def _flat(self) -> torch.Tensor:

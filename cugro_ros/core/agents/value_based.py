@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from cugro_ros.core.agents.networks import mlp
+from cugro_ros.core.agents.networks import mlp, seeded_init
 
 LAYOUTS = ("q1", "q2")
 
@@ -122,3 +122,49 @@ class DiscreteActions:
         """(B, 1) stored action values -> (B,) indices of the nearest level."""
         levels = torch.as_tensor(self.values, dtype=actions.dtype)
         return (actions.reshape(-1, 1) - levels[None, :]).abs().argmin(dim=1)
+
+
+class ValueBasedAgent:
+    """The acting and the critic of DQN, Q-learning and SARSA: epsilon-greedy over the Q-values of
+    `config.layout`, decayed per step or per episode; subclasses give the update."""
+
+    kind = ""
+    config_class: type = type(None)       # the subclass's hyperparameter dataclass (its defaults when config is None)
+
+    def __init__(self, obs_dim: int, act_dim: int, action_low, action_high, config=None, seed: int = 0):
+        self.config = cfg = config or self.config_class()
+        self.actions = DiscreteActions(act_dim, action_low, action_high, cfg.levels)
+        self.exploration = EpsilonGreedy(cfg.epsilon, cfg.epsilon_decay, cfg.epsilon_min, cfg.epsilon_decay_per)
+        self.epsilon = cfg.epsilon
+        with seeded_init(seed):
+            self.q = QValues(cfg.layout, obs_dim, self.actions.n, cfg.width, self.actions.codes)
+        self.q_net = self.q.net
+        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=cfg.lr, weight_decay=cfg.l2, foreach=True)
+        self.rng = np.random.default_rng(seed)
+        self.updates = 0
+
+    @torch.no_grad()
+    def q_values(self, obs: np.ndarray) -> torch.Tensor:
+        """Q(s, .) of one observation, (n_actions,)."""
+        return self.q(self.q_net, torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0]
+
+    def explore_index(self, obs: np.ndarray) -> int:
+        """Eq. 16: a random action with probability epsilon, else argmax_a Q(s, a) (no decay: `act` decays)."""
+        if self.rng.random() < self.epsilon:
+            return int(self.rng.integers(self.actions.n))
+        return int(self.q_values(obs).argmax())
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        if deterministic:
+            return self.actions.value(int(self.q_values(obs).argmax()))
+        index = self.explore_index(obs)
+        if self.exploration.per == "step":            # Eq. 17 after each exploring step
+            self.epsilon = self.exploration.after(self.epsilon)
+        return self.actions.value(index)
+
+    def random_action(self, rng: np.random.Generator) -> np.ndarray:
+        return self.actions.random(rng)
+
+    def end_episode(self) -> None:
+        if self.exploration.per == "episode":
+            self.epsilon = self.exploration.after(self.epsilon)
