@@ -23,17 +23,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     rec.add_argument("-o", "--output", help="output file (default: FILE with .recovered.mcap)")
     rec.add_argument("--in-place", action="store_true", help="replace FILE with the recovered file")
     rec.add_argument("--force", action="store_true", help="overwrite an existing output file")
-    exp = sub.add_parser("export", help="read one task's files and write them as one .npz (no pickle)")
+    exp = sub.add_parser("export", help="read one task's files and write them as one .npz (no pickle) or as a "
+                                        "Minari dataset")
     exp.add_argument("files", nargs="+", metavar="FILE")
-    exp.add_argument("-o", "--output", required=True, help="output .npz path")
+    exp.add_argument("--format", choices=("npz", "minari"), default="npz",
+                     help="npz (default): one .npz file; minari: a Minari dataset (minari 0.5.4, HDF5)")
+    exp.add_argument("-o", "--output", required=True,
+                     help="npz: the output .npz path; minari: the dataset id NAMESPACE/NAME-vN "
+                          "(e.g. cugro/halfcheetah_vel-task000-v0)")
+    exp.add_argument("--minari-root", metavar="DIR",
+                     help="minari: the datasets root (default: $MINARI_DATASETS_PATH, else ~/.minari/datasets)")
 
 
 def run(args: argparse.Namespace) -> int:
     from cugro_ros.core.data.dataset import DatasetError
 
+    errors: tuple[type[Exception], ...] = (DatasetError, FileExistsError, OSError)
+    if args.action == "export" and args.format == "minari":
+        from cugro_ros.core.data.minari_export import MinariExportError
+
+        errors = (*errors, MinariExportError)
     try:
         return {"info": _info, "recover": _recover, "export": _export}[args.action](args)
-    except (DatasetError, FileExistsError, OSError) as exc:
+    except errors as exc:
         print(f"cugro dataset {args.action}: {exc}", file=sys.stderr)
         return 1
 
@@ -106,7 +118,27 @@ def _export(args: argparse.Namespace) -> int:
     from cugro_ros.core.data.mcap_io import read_dataset
     from cugro_ros.core.data.npz import write_npz
 
+    if args.format == "minari":
+        return _export_minari(args)
+    if args.minari_root is not None:
+        print("cugro dataset export: --minari-root applies only to --format minari", file=sys.stderr)
+        return 2
     ds = read_dataset(args.files)
     out = write_npz(ds, args.output)
     print(f"{out}: {len(ds)} transitions of {ds.spec.describe()} from {len(args.files)} file(s)")
+    return 0
+
+
+def _export_minari(args: argparse.Namespace) -> int:
+    from cugro_ros.core.data.mcap_io import read_dataset
+    from cugro_ros.core.data.minari_export import export_minari, validate_dataset_id
+
+    validate_dataset_id(args.output)          # before reading the files: a typo fails at once
+    ds = read_dataset(args.files)
+    result = export_minari(ds, args.output, root=args.minari_root)
+    for note in result.warnings:
+        print(f"cugro dataset export: warning: {note}", file=sys.stderr)
+    print(f"{result.path}: Minari dataset {result.dataset_id}: {result.transitions} transitions in "
+          f"{result.episodes} episodes of {ds.spec.describe()} from {len(args.files)} file(s)"
+          f"{f', {len(result.warnings)} incomplete episode(s) marked truncated' if result.warnings else ''}")
     return 0

@@ -92,7 +92,7 @@ def run_train(args: argparse.Namespace) -> int:
 def run_study(args: argparse.Namespace) -> int:
     import sys
 
-    from cugro_ros.runs.pump_turbine_studies import markdown_table, run_study
+    from cugro_ros.runs.pump_turbine_studies import markdown_table, run_study, validation_table
 
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
@@ -105,6 +105,10 @@ def run_study(args: argparse.Namespace) -> int:
         print(f"cugro pump-turbine study: {exc}", file=sys.stderr)
         return 2
     print(markdown_table(doc))
+    table = validation_table(doc)
+    if table:
+        print("\nunseen set-ups (Tables 19-20):")
+        print(table)
     print(f"wrote {args.out}/study.json and its plots")
     return 0
 

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from cugro_ros.core.files import write_json_atomic
-from cugro_ros.core.pump_turbine.training import THRESHOLDS, evaluate, threshold_returns, train, variant_of
+from cugro_ros.core.pump_turbine.training import THRESHOLDS, band_held, evaluate, threshold_returns, train, variant_of
 
 VALIDATION_HEIGHTS = (0.16, 0.4, 0.65)        # Table 19
 VALIDATION_OPENINGS = (0.006, 0.014, 0.034)   # Table 20
@@ -230,8 +230,9 @@ def validation_summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     for kind in ("heights", "openings"):
         for key in runs[0]["validation"][kind]:
             rows = [r["validation"][kind][key] for r in runs]
-            out[f"{kind[:-1]} {key}"] = {"return": _stats([x["return"] for x in rows]),
-                                         "held_band": sum(bool(x["held_band"]) for x in rows), "of": len(rows)}
+            held = sum(band_held(x["heights"])[0] for x in rows)      # recomputed from the stored trajectory
+            out[f"{kind[:-1]} {key}"] = {"return": _stats([x["return"] for x in rows]), "held_band": held,
+                                         "of": len(rows)}
     return out
 
 
@@ -315,4 +316,22 @@ def markdown_table(document: dict[str, Any]) -> str:
 
         lines.append(f"| {name} | {e['agent']} | {e['set_up']} | {e['learnable_parameters']} | "
                      f"{s['best_average']['mean']:.2f} +- {s['best_average']['std']:.2f} | {to('95')} | {to('99')} |")
+    return "\n".join(lines)
+
+
+def validation_table(document: dict[str, Any]) -> str:
+    """Tables 19-20 as the thesis runs them: each experiment's trained policies on the unseen initial heights
+    and guide-vane openings: return (mean +- std over seeds) and how many seeds held the level in the band."""
+    rows = [(name, e) for name, e in document["experiments"].items() if "validation" in e]
+    if not rows:
+        return ""
+    keys = list(rows[0][1]["validation"])
+    lines = ["| experiment | agent | " + " | ".join(k.replace("height", "h_init").replace("opening", "g") + " m"
+                                                   for k in keys) + " |", "|---|---|" + "---|" * len(keys)]
+    for name, e in rows:
+        cells = []
+        for k in keys:
+            v = e["validation"][k]
+            cells.append(f"{v['return']['mean']:.1f} +- {v['return']['std']:.1f} (held {v['held_band']}/{v['of']})")
+        lines.append(f"| {name} | {e['agent']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -176,7 +176,8 @@ def train(kind: str, episodes: int, seed: int = 0, overrides: dict[str, Any] | N
 def evaluate(agent, variant: str, guide_vane: float | None = None, h_init: float | None = None,
              sample_time: float = 1.0) -> dict[str, Any]:
     """The agent's deterministic policy for one episode (the plant is deterministic): its return and
-    the height trajectory, and whether the level stayed between h_crit and h_blow-out once it got there."""
+    the height trajectory, and whether the level stayed between h_crit and h_blow-out once it got there
+    (from above, the thesis's blow-out, or from below: an initial height under h_crit fills up)."""
     env = make_env(variant, guide_vane, h_init, sample_time)
     normalise = NormalisedObservations(env)
     heights, air = [env.params.h_init], []
@@ -187,8 +188,17 @@ def evaluate(agent, variant: str, guide_vane: float | None = None, h_init: float
 
     total = run_episode(env, lambda o: agent.act(o, deterministic=True), normalise, on_step)
     p = env.params
-    h = np.asarray(heights)
-    below = np.nonzero(h < p.h_blow_out)[0]
-    held = bool(below.size and np.all((h[below[0]:] < p.h_blow_out) & (h[below[0]:] >= p.h_crit)))
-    return {"return": total, "heights": h.tolist(), "air": air, "reached_band_at_s":
-            float(below[0] * p.sample_time) if below.size else None, "held_band": held}
+    held, first = band_held(heights, p)
+    return {"return": total, "heights": [float(x) for x in heights], "air": air,
+            "reached_band_at_s": None if first is None else first * p.sample_time, "held_band": held}
+
+
+def band_held(heights, params: PlantParams | None = None) -> tuple[bool, int | None]:
+    """(did the level stay in [h_crit, h_blow-out) from its first sample there on, that sample's index)."""
+    p = params or PlantParams()
+    h = np.asarray(heights, dtype=np.float64)
+    in_band = (h >= p.h_crit) & (h < p.h_blow_out)        # the target range of Eq. 48 (+1 per step)
+    first = np.nonzero(in_band)[0]
+    if not first.size:
+        return False, None
+    return bool(np.all(in_band[first[0]:])), int(first[0])
