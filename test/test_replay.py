@@ -168,3 +168,69 @@ def test_rows_with_values_no_reader_may_take_are_not_published_and_are_counted(r
     assert "reward: not_finite" in out and "obs: overflow" in out, out
     _, rows = recorded_payloads(path)
     assert [b for _, b in sink.transitions] == [r for k, r in enumerate(rows) if k not in (5, 9)]
+
+
+def test_topics_start_offset_and_clock_as_ros2_bag_play_has_them(rclpy_context, tmp_path: Path):
+    from rosgraph_msgs.msg import Clock
+
+    ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=40)[0], 40, seed=4)
+    path = write_dataset(tmp_path / "clocked.mcap", ds, period_ns=25_000_000)     # 40 transitions over 1 s
+    sink = Sink(rclpy_context, prefix="/offset_test/")
+    clocks: list[int] = []
+    sink.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 10)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(sink)
+    try:
+        # skip the first 0.5 s (20 transitions); the task message still comes first; /clock at 100 Hz
+        proc = replay(str(path), "--start-offset", "0.5", "--clock", "100", "--linger", "0.3",
+                      "--remap", "/transition:=/offset_test/transition", "--remap", "/task:=/offset_test/task")
+        spin_while_running(executor, proc, lambda: len(sink.transitions) >= 19 and sink.tasks)
+    except BaseException:
+        sink.destroy_node()
+        raise
+    _, rows = recorded_payloads(path)
+    got = [b for _, b in sink.transitions]
+    assert got == rows[-len(got):] and 19 <= len(got) <= 21      # the last half, in order, nothing earlier
+    assert len(sink.tasks) == 1
+    with McapFile(path) as f:
+        start, end = f.statistics.message_start_time, f.statistics.message_end_time
+    assert clocks and all(start + 0.45e9 <= c <= end for c in clocks)   # recorded time from the offset on
+    assert clocks == sorted(clocks) and clocks[-1] == end and len(clocks) >= 10
+    # --topics: only the task topic
+    sink.transitions.clear()
+    sink.tasks.clear()
+    try:
+        proc = replay(str(path), "--topics", "/task", "--fast", "--linger", "1.0",
+                      "--remap", "/transition:=/offset_test/transition", "--remap", "/task:=/offset_test/task")
+        out = spin_while_running(executor, proc, lambda: bool(sink.tasks))
+    finally:
+        sink.destroy_node()
+    assert "published 1 messages" in out and not sink.transitions
+
+
+def test_loop_replays_until_sigint_and_stops_cleanly(rclpy_context, tmp_path: Path):
+    import signal
+
+    ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=40)[0], 10, seed=5)
+    path = write_dataset(tmp_path / "loop.mcap", ds)
+    sink = Sink(rclpy_context, prefix="/loop_test/")
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(sink)
+    proc = replay(str(path), "--loop", "--fast", "--linger", "0", "--remap", "/transition:=/loop_test/transition",
+                  "--remap", "/task:=/loop_test/task")
+    try:
+        deadline = time.monotonic() + 60
+        while len(sink.transitions) < 30 and time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.01)
+        assert len(sink.transitions) >= 30, proc.stdout.read() if proc.poll() is not None else "too slow"
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sink.destroy_node()
+    assert proc.returncode == 0, out
+    assert "looping" in out and "interrupted after" in out
+    _, rows = recorded_payloads(path)
+    got = [b for _, b in sink.transitions]
+    assert got[:20] == rows + rows                                  # round after round, in recorded order

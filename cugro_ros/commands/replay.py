@@ -29,6 +29,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=_bounded(1e-3, 1e6), default=1.0,
                         help="speed factor on the recorded timing (default 1)")
     parser.add_argument("--remap", action="append", default=[], metavar="FROM:=TO", help="publish topic FROM on TO")
+    parser.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                        help="publish only these recorded topics (e.g. /transition; default: all)")
+    parser.add_argument("--start-offset", type=_bounded(0.0, 1e9), default=0.0, metavar="S",
+                        help="start S seconds into the recording (the files laid end to end); the last task "
+                        "message before that point is published first")
+    parser.add_argument("--loop", action="store_true", help="replay the files again and again until SIGINT")
+    parser.add_argument("--clock", type=_bounded(0.0, 1e4, low_open=True), nargs="?", const=40.0, default=None,
+                        metavar="HZ", help="publish the recorded time on /clock (rosgraph_msgs/Clock), HZ times per "
+                        "second (default 40), for nodes with use_sim_time")
     parser.add_argument("--wait-subscribers", type=int, default=1, metavar="N",
                         help="wait for N subscribers on the transition and the task topic before starting "
                         "(default 1; 0: none)")

@@ -7,6 +7,12 @@ with `--fast`, as fast as the subscribers acknowledge them. The recorded CDR byt
 unchanged (`Publisher.publish(bytes)`), with the QoS recorded in each channel's
 `offered_qos_profiles` (history/depth: as recorded; when the graph did not report them,
 KEEP_LAST `--depth`). Topics can be renamed with `--remap FROM:=TO`.
+
+As `ros2 bag play` does: `--topics T...` publishes only those recorded topics; `--start-offset S`
+starts S seconds into the recording (the files' recorded times laid end to end), publishing the
+last task message before that point first, since every transition needs its task; `--loop`
+replays the files again until SIGINT; `--clock [HZ]` publishes the recorded time on `/clock`
+(rosgraph_msgs/Clock) HZ times per second of wall time (default 40), for nodes with use_sim_time.
 """
 
 from __future__ import annotations
@@ -56,6 +62,31 @@ class _Replayer:
         self.published = 0
         self.skipped = 0
         self.skipped_reasons: Counter[str] = Counter()
+        self.topics = set(args.topics) if args.topics else None
+        self.offset_ns = int(round(args.start_offset * 1e9))       # what is left of --start-offset
+        self.clock = None
+        if args.clock is not None:
+            from rclpy.qos import QoSProfile
+            from rosgraph_msgs.msg import Clock
+
+            self.clock = node.create_publisher(Clock, "/clock", QoSProfile(depth=1))
+            self.clock_period = 1.0 / args.clock
+            self.clock_last = -float("inf")
+            self._clock_msg = Clock
+
+    def publish_clock(self, log_time_ns: int, force: bool = False) -> None:
+        """/clock = the recorded time, at most --clock times per second of wall time (or `force`)."""
+        if self.clock is None:
+            return
+        now = time.monotonic()
+        if force or now - self.clock_last >= self.clock_period:
+            msg = self._clock_msg()
+            msg.clock.sec, msg.clock.nanosec = divmod(int(log_time_ns), 1_000_000_000)
+            self.clock.publish(msg)
+            self.clock_last = now
+
+    def wanted(self, topic: str) -> bool:
+        return self.topics is None or topic in self.topics
 
     def publisher(self, topic: str, type_name: str, qos_profiles: list[dict]):
         topic = self.remap.get(topic, topic)
@@ -133,35 +164,52 @@ class _Replayer:
                 self.wait_for_subscribers({self.remap.get(tr.topic, tr.topic): tr_pub,
                                            self.remap.get(task.topic, task.topic): task_pub})
             tasks = f.read_messages(task.id)
-            t0 = min([t for t, _ in tasks[:1]] + [f.statistics.message_start_time]) if f.statistics else None
+            t_first = min([t for t, _ in tasks[:1]] + [f.statistics.message_start_time]) if f.statistics else None
+            t_last = f.statistics.message_end_time if f.statistics else t_first
+            # --start-offset: skip the recording's first S seconds (across files, laid end to end)
+            start = None
+            if self.offset_ns > 0 and t_first is not None:
+                start = t_first + self.offset_ns
+                self.offset_ns = max(0, self.offset_ns - (t_last - t_first))
+            t0 = start if start is not None else t_first
             clock0 = time.monotonic()
             rate = self.args.rate
+            send_task, send_transitions = self.wanted(task.topic), self.wanted(tr.topic)
             k = 0  # next task message
             sent = 0
 
             def pace(log_time: int) -> None:
                 if self.args.fast or t0 is None:
+                    self.publish_clock(log_time)
                     return
-                delay = clock0 + (log_time - t0) / 1e9 / rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                while True:
+                    now = time.monotonic()
+                    delay = clock0 + (log_time - t0) / 1e9 / rate - now
+                    if self.clock is not None:   # the recorded time that corresponds to now, not past the next message
+                        self.publish_clock(min(log_time, t0 + int((now - clock0) * rate * 1e9)))
+                    if delay <= 0:
+                        return
+                    time.sleep(min(delay, self.clock_period) if self.clock is not None else delay)
 
             def publish_task(upto: int | None) -> None:
                 nonlocal k, sent
                 while k < len(tasks) and (upto is None or tasks[k][0] <= upto):
-                    pace(tasks[k][0])
-                    task_pub.publish(tasks[k][1])
+                    if start is None or tasks[k][0] >= start:
+                        pace(tasks[k][0])
+                    if send_task:
+                        task_pub.publish(tasks[k][1])
+                        sent += 1
                     k += 1
-                    sent += 1
 
-            publish_task(None if not tasks else tasks[0][0])  # the task message first
+            # the task message first; after an offset, the newest one recorded before it
+            publish_task(None if not tasks else max(tasks[0][0], start or 0))
             for times, rows in f.iter_channel_blocks(tr.id):
                 times = times.tolist()
-                bad = self.bad_rows(path, rows)
+                bad = self.bad_rows(path, rows) if send_transitions else np.zeros(len(rows), dtype=bool)
                 for i in range(len(rows)):
                     if k < len(tasks) and tasks[k][0] <= times[i]:
                         publish_task(times[i])
-                    if bad[i]:
+                    if bad[i] or not send_transitions or (start is not None and times[i] < start):
                         continue
                     pace(times[i])
                     tr_pub.publish(rows[i].tobytes())
@@ -170,6 +218,8 @@ class _Replayer:
                         self.wait_acked()
                 progress(len(rows))
             publish_task(None)
+            if t_last is not None:
+                self.publish_clock(t_last, force=True)
         self.published += sent
         return sent
 
@@ -198,9 +248,16 @@ def replay(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         replayer = _Replayer(node, args)
+        rounds = 0
         with tqdm(total=total, unit="tr", desc="replay", file=sys.stderr, mininterval=1.0) as bar:
-            for i, path in enumerate(args.files):
-                replayer.replay_file(path, i == 0, bar.update)
+            while True:       # --loop: until SIGINT (KeyboardInterrupt below)
+                for i, path in enumerate(args.files):
+                    replayer.replay_file(path, i == 0 and rounds == 0, bar.update)
+                rounds += 1
+                if not args.loop:
+                    break
+                replayer.offset_ns = int(round(args.start_offset * 1e9))
+                print(f"cugro replay: round {rounds} done, looping", file=sys.stderr, flush=True)
         replayer.wait_acked()
         elapsed = time.monotonic() - started
         print(f"published {replayer.published} messages from {len(args.files)} file(s) in {elapsed:.2f} s "
@@ -211,6 +268,8 @@ def replay(args: argparse.Namespace) -> int:
     except (DatasetError, ValueError) as exc:
         print(f"cugro replay: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:      # the way out of --loop (or any replay): a clean stop
+        print(f"cugro replay: interrupted after {replayer.published} messages", file=sys.stderr)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
