@@ -43,6 +43,8 @@
          mcap       - no python3-mcap or python3-mcap-pip key
          zstandard  - no python3-zstandard key (base.yaml's libzstd-dev is the C library only)
          lz4        - no python3-lz4 key (base.yaml's lz4 / liblz4-dev are the C library only)
+         tensorboard - no python3-tensorboard key (only python3-tensorboardX-pip, another package);
+                      the event-file writer behind torch.utils.tensorboard (core/metrics.py)
        Not imported here but needed by gymnasium's Box2D environments (LunarLanderContinuous):
        Box2D (no python3 key) and pygame (requirements.txt). -->
   <!-- Optional, so not declared: the Minari export of `cugro dataset export` imports minari and

@@ -137,3 +137,30 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     assert "unknown key 'critic.stepz'" in capsys.readouterr().err
     assert cugro_main(["evaluate", str(tmp_path)]) == 2
     assert "holds no complete checkpoint" in capsys.readouterr().err
+
+
+def test_a_run_writes_its_losses_and_scores_as_tensorboard_scalars(tmp_path, capsys):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    specs = reference_tasks("halfcheetah_vel", 2, 40)
+    files = [str(write_dataset(tmp_path / f"task{i}.mcap", scripted_dataset(s, 200, seed=i)))
+             for i, s in enumerate(specs)]
+    out = tmp_path / "run"
+    assert cugro_main(["train", "--config", "test", "--method", "cugro", "--out", str(out), "--quiet", "--evaluate",
+                       "--set", "critic.steps=20", "--set", "evaluation.episodes=1", *files]) == 0
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    for task in ("task_00", "task_01"):
+        assert {f"{task}/behavior_model/loss", f"{task}/critic/loss"} <= tags, tags
+    assert "task_01/state_model/loss" in tags or "task_00/state_model/loss" in tags
+    scores = events.Scalars("eval/task_00/score")
+    assert [e.step for e in scores] == [0, 1] and all(np.isfinite(e.value) for e in scores)   # a score-matrix row each
+    assert [e.step for e in events.Scalars("eval/task_01/score")] == [1]
+    losses = events.Scalars("task_00/critic/loss")
+    assert losses and losses[-1].step == 20
+    assert (out / "losses.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    off = tmp_path / "off"
+    assert cugro_main(["train", "--config", "test", "--method", "finetune", "--out", str(off), "--quiet",
+                       "--no-tensorboard", "--set", "critic.steps=5", files[0]]) == 0
+    assert not (off / "tensorboard").exists()

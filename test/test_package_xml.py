@@ -56,6 +56,7 @@ PIP_ONLY: dict[str, str] = {
     "mcap": "mcap",
     "zstandard": "zstandard",
     "lz4": "lz4",
+    "tensorboard": "tensorboard",   # imported through torch.utils.tensorboard (core/metrics.py); tests read it
 }
 TEST_PIP_ONLY: dict[str, str] = {
     "rosbags": "rosbags",

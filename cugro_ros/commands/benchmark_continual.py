@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from cugro_ros.core.data import DatasetError
     from cugro_ros.core.evaluation.aggregate import format_aggregate_table, update_summary
     from cugro_ros.core.evaluation.report import format_table
+    from cugro_ros.core.metrics import MetricsError
     from cugro_ros.core.tasks import TaskSpecError
     from cugro_ros.runs.benchmark import run_benchmark, run_seeds
 
@@ -79,13 +80,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         if seeds is None:
             doc = run_benchmark(args.family, args.tasks, config, methods, args.out, args.datasets,
-                                args.collect_profile, args.collect_jobs, args.seed, log)
+                                args.collect_profile, args.collect_jobs, args.seed, log, not args.no_tensorboard)
             print(format_table(doc))
             print(f"results: {args.out}/results.json")
             return 0
         doc = run_seeds(args.family, args.tasks, config, methods, args.out, seeds, collect_seeds, args.datasets,
-                        args.collect_profile, args.collect_jobs, log, train=not args.aggregate_only)
-    except (CheckpointError, LearnerError, DatasetError, TaskSpecError, ValueError) as exc:
+                        args.collect_profile, args.collect_jobs, log, train=not args.aggregate_only,
+                        tensorboard=not args.no_tensorboard)
+    except (CheckpointError, LearnerError, DatasetError, TaskSpecError, ValueError, MetricsError) as exc:
         print(f"cugro benchmark-continual: {exc}", file=sys.stderr)
         return 2
     print(format_aggregate_table(doc))

@@ -18,6 +18,8 @@ def add_common_config_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config value, e.g. --set critic.steps=2000 (repeatable)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars or phase lines")
+    parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files (by default "
+                        "every phase's loss and every evaluation row go to OUT/tensorboard/, and OUT/losses.png)")
 
 
 def load_config_from_args(args: argparse.Namespace):
@@ -52,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from cugro_ros.core.cugro.learner import LearnerError
     from cugro_ros.core.cugro.methods import get_method
     from cugro_ros.core.data import DatasetError
+    from cugro_ros.core.metrics import MetricsError
 
     where = "cugro train"
 
@@ -71,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         where = f"cugro train ({ctx.label})"
     try:
         return _train(args, config, method, datasets, ctx)
-    except (CheckpointError, LearnerError, DistributedError) as exc:
+    except (CheckpointError, LearnerError, DistributedError, MetricsError) as exc:
         return fail(exc)
     except Exception as exc:     # a crash: its traceback goes to torchrun's failure summary as well
         report_failure(exc)
@@ -93,7 +96,7 @@ def _train(args: argparse.Namespace, config, method, datasets, ctx) -> int:
     log.info(f"cugro train: method {method.name}, config {config.profile or args.config}, {len(datasets)} task(s): "
              + ", ".join(f"{d.spec.describe()} ({len(d)} transitions)" for d in datasets)
              + (f"; data-parallel over {ctx.world_size} ranks ({ctx.backend})" if ctx.active else ""))
-    trainer = ContinualTrainer(config, method, args.out, log, final=args.final)
+    trainer = ContinualTrainer(config, method, args.out, log, final=args.final, tensorboard=not args.no_tensorboard)
     on_task = None
     evaluate = args.evaluate and ctx.is_main    # evaluation and results: rank 0 only
     if evaluate:

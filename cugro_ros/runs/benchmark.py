@@ -70,7 +70,7 @@ def ensure_datasets(family: str, num_tasks: int, out_dir: Path, collect_profile:
 def run_benchmark(family: str, num_tasks: int, config: CuGROConfig, methods: Sequence[Method],
                   out_dir: str | os.PathLike, datasets_dir: str | os.PathLike | None = None,
                   collect_profile: str = "cpu", collect_jobs: int = 1,
-                  seed: int = 0, log: ProgressLog | None = None) -> dict[str, Any]:
+                  seed: int = 0, log: ProgressLog | None = None, tensorboard: bool = True) -> dict[str, Any]:
     log = log or ProgressLog()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -99,7 +99,7 @@ def run_benchmark(family: str, num_tasks: int, config: CuGROConfig, methods: Seq
     for method in methods:
         run_dir = out / method.name
         evaluator = MethodEvaluator(method.name, run_dir, num_tasks, config, log, datasets)
-        trainer = ContinualTrainer(config, method, run_dir, log, final=True)
+        trainer = ContinualTrainer(config, method, run_dir, log, final=True, tensorboard=tensorboard)
         t0 = time.perf_counter()
         checkpoints = trainer.run(datasets, on_task=evaluator.on_task)
         entries[method.name] = evaluator.finish(checkpoints)
@@ -121,7 +121,7 @@ def run_label(collect_seed: int, seed: int) -> str:
 def run_seeds(family: str, num_tasks: int, config: CuGROConfig, methods: Sequence[Method],
               out_dir: str | os.PathLike, seeds: Sequence[int], collect_seeds: Sequence[int] = (0,),
               datasets_dir: str | os.PathLike | None = None, collect_profile: str = "cpu", collect_jobs: int = 1,
-              log: ProgressLog | None = None, train: bool = True) -> dict[str, Any]:
+              log: ProgressLog | None = None, train: bool = True, tensorboard: bool = True) -> dict[str, Any]:
     """Every method for every (collection seed, learner seed); the aggregate of the runs that finished.
 
     Resumable as one run is; `train=False` only aggregates the runs already on disk (one process per
@@ -143,7 +143,7 @@ def run_seeds(family: str, num_tasks: int, config: CuGROConfig, methods: Sequenc
             if train:
                 log.info(f"=== {family}: run {label} ({len(methods)} method(s))")
                 docs[label] = run_benchmark(family, num_tasks, config.replace(seed=s), methods, run_dir, data,
-                                            collect_profile, collect_jobs, c, log)
+                                            collect_profile, collect_jobs, c, log, tensorboard)
             elif (run_dir / "results.json").is_file():
                 import json
 

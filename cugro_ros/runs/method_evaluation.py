@@ -50,6 +50,10 @@ class MethodEvaluator:
         shown = " ".join(f"{s:.3f}" if s is not None else f"{r:.1f}" for s, r in zip(row["scores"], row["returns"],
                                                                                       strict=True))
         self.log.info(f"[{self.method}] after task {position}: scores {shown} ({sum(row['seconds']):.1f} s)")
+        for j, (score, ret) in enumerate(zip(row["scores"], row["returns"], strict=True)):   # a score-matrix row
+            if score is not None:
+                self.log.scalar(f"eval/task_{j:02d}/score", score, position)
+            self.log.scalar(f"eval/task_{j:02d}/return", ret, position)
         if is_main_process():
             write_json(self.run_dir / EVALUATIONS, {"settings": self._config_key,
                                                     "rows": {str(k): v for k, v in sorted(self.rows.items())}})

@@ -27,6 +27,7 @@ from cugro_ros.core.cugro.learner import CuGROLearner, TaskProgress, dataset_fin
 from cugro_ros.core.cugro.loops import ProgressLog, is_main_process
 from cugro_ros.core.cugro.methods import Method, get_method
 from cugro_ros.core.data import Dataset
+from cugro_ros.core.metrics import Metrics
 from cugro_ros.runs.run_dir import (
     checkpoint_name,
     completed_checkpoints,
@@ -44,14 +45,17 @@ TaskHook = Callable[[int, Path, CuGROLearner], None]
 
 class ContinualTrainer:
     def __init__(self, config: CuGROConfig, method: Method | str, out_dir: str | Path,
-                 log: ProgressLog | None = None, final: bool = True):
+                 log: ProgressLog | None = None, final: bool = True, tensorboard: bool = True):
         """`final`: the datasets given to `run` end the sequence (the state model may be skipped on the
-        last one if `state.train_on_final_task` is false)."""
+        last one if `state.train_on_final_task` is false). `tensorboard`: every phase's loss and every
+        evaluation row (the `on_task` hook's, through the same log) as TensorBoard scalars under
+        OUT/tensorboard/, and OUT/losses.png at the end (core/metrics.py)."""
         self.method = get_method(method) if isinstance(method, str) else method
         self.config = self.method.configure(config)
         self.out_dir = Path(out_dir)
         self.log = log or ProgressLog()
         self.final = final
+        self.tensorboard = tensorboard
 
     # -- resume checks --------------------------------------------------------------------------
     def _check_compatible(self, learner: CuGROLearner, path: Path, datasets: Sequence[Dataset]) -> None:
@@ -103,6 +107,17 @@ class ContinualTrainer:
             raise ValueError("no datasets given")
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self._check_ranks_agree(datasets)
+        metrics = Metrics.open(self.out_dir / "tensorboard") if self.tensorboard and is_main_process() else None
+        previous, self.log.metrics = self.log.metrics, metrics
+        try:
+            return self._run(datasets, on_task, on_phase)
+        finally:
+            self.log.metrics = previous
+            if metrics is not None:
+                metrics.close()
+                metrics.plot_losses(self.out_dir / "losses.png")
+
+    def _run(self, datasets: Sequence[Dataset], on_task: TaskHook | None, on_phase: PhaseHook | None) -> list[Path]:
         if self.method.joint:
             return [self._run_joint(datasets, on_task, on_phase)]
         done = completed_checkpoints(self.out_dir)

@@ -341,7 +341,7 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         model.train()
         fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(first), plan.global_batch), plan.lr,
                  c.grad_clip, f"[{self.method.name} task {position}] {label}", self.log, self.config.log_every,
-                 dist=d)
+                 dist=d, tag=f"task_{position:02d}/{label.replace(' ', '_')}")
         model.eval()
         return fs
 
@@ -412,7 +412,8 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
             desc = f"[{self.method.name} task {position}] critic"
             fits.append(fit(step, critic.parameters(), steps, plan.lr, c.grad_clip,
                             desc + (f" (iteration {iteration})" if c.value_iterations > 1 else ""),
-                            self.log, self.config.log_every, dist=self.dist))
+                            self.log, self.config.log_every, dist=self.dist,
+                            tag=f"task_{position:02d}/critic" + (f"_{iteration}" if c.value_iterations > 1 else "")))
             critic.eval()
         total = FitStats(sum(f.steps for f in fits), sum(f.samples for f in fits), sum(f.seconds for f in fits),
                          fits[-1].final_loss, [x for f in fits for x in f.losses])

@@ -122,6 +122,12 @@ class ProgressLog:
     def __init__(self, enabled: bool = True, stream=None):
         self.enabled = enabled and is_main_process()
         self.stream = stream or sys.stderr
+        self.metrics = None       # a core.metrics.Metrics while a run directory records them
+
+    def scalar(self, tag: str, value: float, step: int) -> None:
+        """A training loss or evaluation score for TensorBoard (rank 0, only while `metrics` is set)."""
+        if self.metrics is not None and is_main_process():
+            self.metrics.scalar(tag, value, step)
 
     def bar(self, total: int, desc: str):
         from tqdm import tqdm
@@ -158,10 +164,12 @@ StepFn = Callable[[], tuple[Tensor, int]]
 
 
 def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: float, grad_clip: float,
-        desc: str, log: ProgressLog, log_every: int = 50, dist: DistContext | None = None) -> FitStats:
+        desc: str, log: ProgressLog, log_every: int = 50, dist: DistContext | None = None,
+        tag: str | None = None) -> FitStats:
     """`steps` Adam steps; `step_fn()` draws its batch (from its `IndexSampler`s) and returns (loss, rows).
 
     `dist`: the job's ranks (data-parallel): `rows` are this rank's, every rank computes as many.
+    `tag`: the TensorBoard tag prefix of the windowed loss (`<tag>/loss`, step = optimiser step).
     """
     world = dist.world_size if dist is not None else 1
     params = [p for p in params if p.requires_grad]
@@ -188,6 +196,8 @@ def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: f
                 if dist is not None:
                     mean = dist.mean(mean)   # equal shards: the mean of the ranks' means is the global batch's
                 stats.losses.append(mean)
+                if tag is not None:
+                    log.scalar(f"{tag}/loss", mean, step + 1)
                 bar.set_postfix(loss=f"{mean:.4f}", refresh=False)
                 bar.update(window_n)
                 window, window_n = 0.0, 0
