@@ -92,6 +92,18 @@ def test_end_to_end_one_dataset_and_checkpoint_per_task_newest_served_matrix_fil
             assert all(v is None for v in m[i][i + 1:]), (key, m)
     assert math.isfinite(method["final_average"])
     assert (out / "scores_cugro.png").stat().st_size > 0 and (out / "final_scores.png").stat().st_size > 0
+    # TensorBoard: the score matrix one row per step, and the learner's phase losses, as the run went
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    for j in range(num_tasks):
+        got = {e.step: e.value for e in events.Scalars(f"eval/task_{j:02d}/score")}
+        assert got == pytest.approx({i: method["scores"][i][j] for i in range(j, num_tasks)}, abs=1e-6), (j, got)
+    learner = EventAccumulator(str(out / "checkpoints" / "tensorboard"))    # written by the learner's worker
+    learner.Reload()
+    learned = set(learner.Tags()["scalars"])
+    assert {f"task_{k:02d}/critic/loss" for k in range(num_tasks)} <= learned, learned
     assert result.stdout.count("after \\ on") == num_tasks            # the matrix printed as it grew
     for log in (out / "logs").glob("*.log"):
         assert "Traceback" not in log.read_text(), log

@@ -17,9 +17,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None,
                         help="run directory (datasets/, checkpoints/, logs/, results.json, PNGs); default: the "
                         "profile's pipeline.out_dir/<timestamp>. An existing run directory is refused.")
+    parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files (by default the "
+                        "learner's phase losses and the score matrix go to RUN/tensorboard/)")
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
     import sys
     import time
     from pathlib import Path
@@ -34,6 +37,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         profile = load_profile(resolve_profile(args.config))
+        if args.no_tensorboard:
+            profile.settings = dataclasses.replace(profile.settings, tensorboard=False)
         sim = {k: v for k, v in profile.params("simulator").items() if k in SimulatorConfig.__dataclass_fields__}
         tasks = build_sequence(SimulatorConfig(**sim))
     except (ConfigError, TypeError) as exc:

@@ -45,6 +45,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
 
 from cugro_ros.core.cugro.manifest import read_manifest
+from cugro_ros.core.metrics import Metrics
 from cugro_ros.ros import common
 from cugro_ros.ros.node_processes import NodeProcess, child_env
 from cugro_ros.runs.pipeline_profile import PipelineProfile, ScoreBoard, finite_or_none
@@ -94,6 +95,8 @@ class PipelineRun(Node):
         self.processes = node_processes(profile, run_dir)
         self.eval_seed = int(profile.params("eval_simulator").get("seed", 0))
         self.board = ScoreBoard(method, num_tasks)
+        # each score-matrix row as TensorBoard scalars (the learner writes its losses under checkpoints/tensorboard)
+        self.metrics = Metrics.open(run_dir / "tensorboard") if self.settings.tensorboard else Metrics.off()
         self.started = time.monotonic()
         self.timeline: list[dict[str, Any]] = []
         self.datasets: list[dict[str, Any]] = []
@@ -362,6 +365,12 @@ class PipelineRun(Node):
                                   "policy_source": served.get("source"), "episodes": episodes,
                                   "seed": self.eval_seed})
         self.event("eval_done", position=position, seconds=sum(seconds))
+        for j, ret in enumerate(row["returns"]):            # one score-matrix row per step
+            self.metrics.scalar(f"eval/task_{j:02d}/return", ret, position)
+            score = (row.get("scores") or [None] * len(row["returns"]))[j]
+            if score is not None:
+                self.metrics.scalar(f"eval/task_{j:02d}/score", score, position)
+        self.metrics.flush()
         shown = " ".join(f"{r:.1f}" for r in row["returns"])
         self.print(f"[{self.clock()}] evaluated checkpoint {position} over topics ({episodes} episodes per task, "
                    f"{sum(seconds):.1f} s): returns {shown}\n{self.board.format()}")
@@ -416,6 +425,7 @@ class PipelineRun(Node):
                     self.print(f"node '{proc.name}' exited with code {code} (log: {proc.log})")
 
     def destroy_node(self) -> None:
+        self.metrics.close()
         self.executor_.shutdown()
         super().destroy_node()
 

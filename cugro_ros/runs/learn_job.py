@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from cugro_ros.core.cugro.loops import ProgressLog, steps_for
+from cugro_ros.core.metrics import Metrics
 
 Emit = Callable[[dict[str, Any]], None]
 
@@ -68,6 +69,7 @@ class LearnRequest:
     overrides: dict[str, Any] = field(default_factory=dict)   # dotted keys, e.g. {"critic.steps": 500}
     old_paths: list[list[str]] = field(default_factory=list)  # files of tasks 0..K-1 (methods replaying real data)
     final: bool = False                # the sequence's known last task
+    tensorboard: bool = True           # every phase's loss under RUN_DIR/tensorboard/ (core/metrics.py)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LearnRequest:
@@ -327,7 +329,13 @@ def learn_next_task(req: LearnRequest, sink: ProgressSink) -> dict[str, Any]:
                 sink.check_cancel()
 
         sink.check_cancel()
-        progress = learner.learn_task(dataset, old_datasets=old, final=req.final, progress=progress, on_phase=on_phase)
+        sink.metrics = Metrics.open(run_dir / "tensorboard") if req.tensorboard else None
+        try:
+            progress = learner.learn_task(dataset, old_datasets=old, final=req.final, progress=progress,
+                                          on_phase=on_phase)
+        finally:
+            if sink.metrics is not None:
+                sink.metrics.close()
         path = write_checkpoint(run_dir / checkpoint_name(position), learner.manifest(progress), learner.weights())
         shutil.rmtree(partial, ignore_errors=True)
     except (CheckpointError, LearnerError, DatasetError) as exc:

@@ -46,6 +46,7 @@ class PipelineSettings:
     node_start_timeout_s: float = 60.0
     stop_timeout_s: float = 30.0         # per node, after SIGINT, before SIGKILL
     final_returns_wait_s: float = 1.0    # after the last task's report, before the recorder is stopped
+    tensorboard: bool = True             # learner losses and the score matrix under RUN/tensorboard/
 
 
 @dataclass

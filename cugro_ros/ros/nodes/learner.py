@@ -87,6 +87,7 @@ class LearnerParams:
     stream_queue_depth: int = 10000
     progress_period_s: float = 0.5
     diagnostics_period_s: float = 1.0
+    tensorboard: bool = True
 
     @property
     def run_dir(self) -> Path:
@@ -247,6 +248,7 @@ class LearnerNode(Node):
             "stream_queue_depth": "stream mode: KEEP_LAST depth of the RELIABLE transition subscription",
             "progress_period_s": "seconds between ~/progress messages",
             "diagnostics_period_s": "seconds between /diagnostics reports",
+            "tensorboard": "every phase's loss as TensorBoard scalars under CHECKPOINT_DIR/tensorboard/",
         }
         ranges = {"sequence_length": (0, 10**6), "stream_queue_depth": (1, 10**6),
                   "stream_idle_timeout_s": (0.01, 3600.0), "progress_period_s": (0.01, 60.0),
@@ -432,7 +434,7 @@ class LearnerNode(Node):
         p, setup = self._params, self._setup
         request = {"run_dir": str(p.run_dir), "paths": entry["paths"], "method": setup["method"], "config": p.config,
                    "overrides": setup["overrides"], "old_paths": [e.get("paths", []) for e in self.learned],
-                   "final": bool(length and position == length - 1)}
+                   "final": bool(length and position == length - 1), "tensorboard": bool(p.tensorboard)}
         self._job_ids += 1
         self.job = {"id": self._job_ids, "entry": entry, "started": time.monotonic(), "progress": {},
                     "position": position}
