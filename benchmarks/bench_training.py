@@ -77,6 +77,26 @@ def bare_train_rate(model, make_batch, batch_size: int, lr: float, steps: int, p
     return steps * batch_size / (time.perf_counter() - t0)
 
 
+def compile_probe(s_dim: int, a_dim: int, net: dict, batch: int, lr: float, steps: int) -> None:
+    """torch.compile of the noise predictor (the issue's optional item): compile time against the time it
+    saves per step, eager measured before and after in the same run."""
+    eager_a = bare_train_rate(behavior_model(s_dim, a_dim, net), behavior_batch(s_dim, a_dim), batch, lr, steps)
+    compiled = behavior_model(s_dim, a_dim, net)
+    compiled.net = torch.compile(compiled.net)
+    t0 = time.perf_counter()
+    bare_train_rate(compiled, behavior_batch(s_dim, a_dim), batch, lr, 1)          # compiles (forward + backward)
+    compile_s = time.perf_counter() - t0
+    rate = bare_train_rate(compiled, behavior_batch(s_dim, a_dim), batch, lr, steps)
+    eager_b = bare_train_rate(behavior_model(s_dim, a_dim, net), behavior_batch(s_dim, a_dim), batch, lr, steps)
+    eager = (eager_a + eager_b) / 2
+    saved_per_sample = 1 / eager - 1 / rate
+    even = (f"breaks even after {compile_s / saved_per_sample:,.0f} samples" if saved_per_sample > 0
+            else "never breaks even")
+    print(f"torch.compile of the noise predictor, batch {batch}: compile {compile_s:.1f} s; eager {eager:,.0f} "
+          f"samples/s ({eager_a:,.0f} before, {eager_b:,.0f} after), compiled {rate:,.0f} ({rate / eager:.2f}x): "
+          f"{even}")
+
+
 def bare_generation_rate(state_model, behavior, n: int, steps: int, solver: str) -> float:
     """(state, action) pairs/s of one bare pass: p(s | k) then mu(a | s), as the replay phase draws them."""
     g = torch.Generator().manual_seed(0)
@@ -150,6 +170,8 @@ def main() -> None:
     p.add_argument("--sweep", default="256,1024,4096", help="batch sizes of the samples/s sweep ('' = none)")
     p.add_argument("--paper-batch", type=int, default=4096, help="batch of the paper-width behaviour measurement")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (config torch_threads)")
+    p.add_argument("--compile", action="store_true", help="also measure torch.compile of the noise predictor "
+                   "(compile time against samples/s, at the profile's behaviour batch)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     precisions = [x for x in args.precision.split(",") if x]
@@ -192,6 +214,10 @@ def main() -> None:
             print(f"  batch {batch:>5}: " + "  ".join(f"{pr} {rates[pr]:>9,.0f} ({share[pr]:.0%} of peak)"
                                                      for pr in precisions)
                   + (f"  bf16/fp32 {rates['bf16'] / rates['fp32']:.2f}" if set(rates) == {"fp32", "bf16"} else ""))
+
+    if args.compile:
+        compile_probe(s_dim, a_dim, config.behavior.net.to_net_config(), config.behavior.batch_size,
+                      config.behavior.lr, 150)
 
     results = {}
     for pr in precisions:
