@@ -237,7 +237,7 @@ def test_an_action_waits_until_the_action_topic_is_matched(rclpy_context):
 def test_parameters_are_validated(rclpy_context):
     collector = _collector(rclpy_context)
     try:
-        refused = collector.set_parameters([Parameter("agent", value="ppo")])[0]
+        refused = collector.set_parameters([Parameter("agent", value="a2c")])[0]
         assert not refused.successful and "agent" in refused.reason
         refused = collector.set_parameters([Parameter("profile", value="nope")])[0]
         assert not refused.successful and "unknown collection profile 'nope'" in refused.reason
