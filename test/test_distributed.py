@@ -209,7 +209,8 @@ def test_two_ranks_equal_one_process(files, reference, tmp_path):
     # rank 0 alone logs and prints: one phase line per phase, one path per task
     assert proc.stderr.count("[cugro task 1] critic ") == 1
     assert proc.stdout.split() == [str(out / "task_00"), str(out / "task_01")]
-    assert sorted(p.name for p in out.iterdir()) == ["task_00", "task_01"]
+    # rank 0 alone also writes the TensorBoard files and the loss curves
+    assert sorted(p.name for p in out.iterdir()) == ["losses.png", "task_00", "task_01", "tensorboard"]
     _assert_same_run(reference, out)
 
 
@@ -227,7 +228,8 @@ def test_failed_rank_fails_the_job_with_its_error(files, tmp_path):
     # rank 0, waiting in a collective, was stopped at once (not after distributed.timeout_s = 1800 s)
     assert elapsed < 90
     # what was finished stays: task 0 and the phase checkpoint of task 1 (replay, state)
-    assert sorted(p.name for p in out.iterdir()) == ["task_00", "task_01.partial"]
+    assert sorted(p.name for p in out.iterdir() if p.name not in ("tensorboard", "losses.png")) == [
+        "task_00", "task_01.partial"]
     assert read_manifest(out / "task_01.partial")["progress"]["phases_done"] == ["replay", "state"]
 
 

@@ -110,12 +110,14 @@ class ContinualTrainer:
         metrics = Metrics.open(self.out_dir / "tensorboard") if self.tensorboard and is_main_process() else None
         previous, self.log.metrics = self.log.metrics, metrics
         try:
-            return self._run(datasets, on_task, on_phase)
-        finally:
+            paths = self._run(datasets, on_task, on_phase)
+        finally:     # on a failure only the (fast) close: a failing job must say why before torchrun stops it
             self.log.metrics = previous
             if metrics is not None:
                 metrics.close()
-                metrics.plot_losses(self.out_dir / "losses.png")
+        if metrics is not None:
+            metrics.plot_losses(self.out_dir / "losses.png")
+        return paths
 
     def _run(self, datasets: Sequence[Dataset], on_task: TaskHook | None, on_phase: PhaseHook | None) -> list[Path]:
         if self.method.joint:
