@@ -167,8 +167,10 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
     process (exit -2). SIGINT stays ignored after run_node returns; SIGTERM and SIGKILL still end a stop
     that hangs.
     """
+    _initialised[0] = False
     _interrupt_once()
     rclpy.init(args=args, **(init_kwargs or {}))
+    _initialised[0] = True
     node = None
     try:
         node = make_node()
@@ -198,6 +200,9 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
     return exit_code(node) if exit_code is not None else 0
 
 
+_initialised = [False]    # run_node's rclpy.init() has returned (the SIGINT handler reads it)
+
+
 def _interrupt_once() -> None:
     """SIGINT raises KeyboardInterrupt the first time only; later ones are ignored.
 
@@ -213,7 +218,12 @@ def _interrupt_once() -> None:
         nonlocal interrupted
         if not interrupted:
             interrupted = True
-            raise KeyboardInterrupt
+            # Once rclpy's own handler has shut the context down, the executor is already on its way out
+            # (ExternalShutdownException, or an RCLError run_node treats as shutdown): a KeyboardInterrupt
+            # then would only land wherever Python happens to be, e.g. inside that except clause (exit -2
+            # in CI under load). Before rclpy.init(), or with the context still up, it is the way to stop.
+            if rclpy.ok() or not _initialised[0]:
+                raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, handler)
 
