@@ -6,6 +6,8 @@ dtype and then NaN in the first matmul: such a value is refused like NaN, with i
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)
@@ -26,3 +28,12 @@ def check_model_input(values: np.ndarray, what: str = "observation") -> None:
     if np.any(np.abs(values) > FLOAT32_MAX):
         raise ObservationError(f"{what} has a value beyond float32's range (|x| > {FLOAT32_MAX:.4g}), the dtype "
                                "the networks compute in", "overflow")
+
+
+def finite_or_none(value) -> float | None:
+    """A JSON-safe number: float(value) when it is finite, else None (missing, NaN, inf, not a number)."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None

@@ -45,10 +45,11 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool
 
 from cugro_ros.core.cugro.manifest import read_manifest
+from cugro_ros.core.finite import finite_or_none
 from cugro_ros.core.metrics import Metrics
 from cugro_ros.ros import common
 from cugro_ros.ros.node_processes import NodeProcess, child_env
-from cugro_ros.runs.pipeline_profile import PipelineProfile, ScoreBoard, finite_or_none
+from cugro_ros.runs.pipeline_profile import PipelineProfile, ScoreBoard
 from cugro_ros.runs.topology import NODES, ros_arguments, stop_groups
 
 HISTORY_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,

@@ -19,7 +19,6 @@ j <= i) and turns them into the results document of `core.evaluation.report` (sa
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -167,9 +166,3 @@ class ScoreBoard:
         return results_document({self.method: entry}, specs, datasets, config, episodes, seed, extra)
 
 
-def finite_or_none(value: Any) -> float | None:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return None
-    return value if math.isfinite(value) else None

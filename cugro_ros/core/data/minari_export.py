@@ -34,6 +34,7 @@ import numpy as np
 
 from cugro_ros import __version__
 from cugro_ros.core.data.dataset import Dataset, DatasetError
+from cugro_ros.core.finite import finite_or_none
 
 if TYPE_CHECKING:
     import gymnasium as gym
@@ -182,8 +183,8 @@ def export_minari(dataset: Dataset, dataset_id: str, *, root: str | os.PathLike 
             extra: dict[str, Any] = {
                 "cugro_task_spec": spec.to_dict(),
                 "cugro_source": {"format": "cugro_ros MCAP dataset", "files": provenance,
-                                 "behavior_return": _finite_or_none(dataset.behavior_return),
-                                 "random_return": _finite_or_none(dataset.random_return)},
+                                 "behavior_return": finite_or_none(dataset.behavior_return),
+                                 "random_return": finite_or_none(dataset.random_return)},
                 "cugro_export": {"exporter": f"cugro_ros {__version__}", "transitions": len(dataset),
                                  "episodes": len(episodes),
                                  "truncated_by_export": [i for i, ep in enumerate(episodes) if ep.incomplete]},
@@ -231,8 +232,8 @@ def source_provenance(dataset: Dataset) -> list[dict[str, Any]]:
                                  "seq_range": part.get("seq_range"), "seq_gaps": part.get("seq_gaps"),
                                  "writer": part.get("writer"), "source": part.get("source"),
                                  "recovered": part.get("recovered"),
-                                 "behavior_return": _finite_or_none(part.get("behavior_return")),
-                                 "random_return": _finite_or_none(part.get("random_return"))}
+                                 "behavior_return": finite_or_none(part.get("behavior_return")),
+                                 "random_return": finite_or_none(part.get("random_return"))}
         try:
             user = dataset_info(path)["metadata"].get("cugro_dataset", {}).get("user_metadata", {})
         except (DatasetError, OSError):
@@ -265,14 +266,6 @@ def _description(dataset: Dataset, episodes: list[EpisodeSlice], provenance: lis
 def _files_text(dataset: Dataset) -> str:
     files = dataset.metadata.get("files") or []
     return ", ".join(str(f) for f in files) or "the dataset"
-
-
-def _finite_or_none(value: Any) -> float | None:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return None
-    return value if math.isfinite(value) else None
 
 
 @contextlib.contextmanager

@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import os
 import signal
 import sys
@@ -50,6 +49,7 @@ from std_msgs.msg import Float64MultiArray, String
 from cugro_ros.core.data.dataset_format import dataset_file_name, qos_yaml
 from cugro_ros.core.data.mcap_writer import COMPRESSIONS
 from cugro_ros.core.data.recording import Recording, RecordingConfig
+from cugro_ros.core.finite import finite_or_none
 from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError, reference_tasks
 from cugro_ros.ros import common
@@ -128,14 +128,6 @@ def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
             "liveliness": qos.liveliness.name.lower(),
             "liveliness_lease_duration": duration(qos.liveliness_lease_duration),
             "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions)}
-
-
-def _finite_or_none(value: Any) -> float | None:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return None
-    return value if math.isfinite(value) else None
 
 
 class RecorderNode(Node):
@@ -249,7 +241,7 @@ class RecorderNode(Node):
         except (json.JSONDecodeError, TaskSpecError, AttributeError) as exc:
             self.get_logger().warning(f"ignored a returns report on {self._topics['returns_topic']}: {exc}")
             return
-        returns = (_finite_or_none(report.get("behavior_return")), _finite_or_none(report.get("random_return")))
+        returns = (finite_or_none(report.get("behavior_return")), finite_or_none(report.get("random_return")))
         count = report.get("transitions")
         count = count if isinstance(count, int) and not isinstance(count, bool) and count >= 0 else None
         self._queue.append((_RETURNS, (spec, returns, count), time.time_ns()))
@@ -320,8 +312,8 @@ class RecorderNode(Node):
     def _announce(self, info: dict[str, Any]) -> None:
         self._announced.append(info["path"])
         payload = {"path": info["path"], "task_spec": info["task_spec"], "transitions": info["transitions"],
-                   "behavior_return": _finite_or_none(info["behavior_return"]),
-                   "random_return": _finite_or_none(info["random_return"]),
+                   "behavior_return": finite_or_none(info["behavior_return"]),
+                   "random_return": finite_or_none(info["random_return"]),
                    "seq_gaps": info["seq_gaps"], "rejected": info["rejected"],
                    "finished_unix_ns": info["finished_unix_ns"], "datasets": list(self._announced)}
         try:
