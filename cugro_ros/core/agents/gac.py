@@ -1,11 +1,13 @@
 """Generative Actor Critic (Tessler et al. 2019, "Distributional Policy Optimization"), as the
 reproduction report of seed 001 describes it.
 
-Networks (each with a target copy, soft-updated: x' <- tau x + (1 - tau) x'):
+Networks:
 - a generative actor G(s, tau) -> a, an implicit quantile network: `iqn` maps the state and a
   quantile vector tau ~ U[0, 1]^A to an action in one pass; `aiqn` produces one action dimension at
-  a time, dimension j from (s, a_<j, tau_j) (autoregressive);
-- a value network v(s) and twin critics Q_1, Q_2 (Fujimoto et al. 2018).
+  a time, dimension j from (s, a_<j, tau_j) (autoregressive); the actor itself draws every sample
+  the update needs (the report's "delayed" actor is the trained one), so it has no target copy;
+- a value network v(s) and twin critics Q_1, Q_2 (Fujimoto et al. 2018), each with a target copy
+  that starts equal (line 3 of the paper's Algorithm 2) and is soft-updated: x' <- tau x + (1 - tau) x'.
 
 One update on a minibatch (s, a, r, s'):
   value   y_v = min_i (1/K) sum_j Q'_i(s, a~_j),  a~_j ~ G(s, .)        v <- argmin (y_v - v(s))^2
@@ -175,7 +177,6 @@ class GAC:
             self.value = mlp(obs_dim, 1, cfg.hidden)
             self.qf1 = QNetwork(obs_dim, act_dim, cfg.hidden)
             self.qf2 = QNetwork(obs_dim, act_dim, cfg.hidden)
-        self.actor_target = copy.deepcopy(self.actor)     # line 3 of the paper's Algorithm 2: same initial values
         self.value_target = copy.deepcopy(self.value)
         self.qf1_target, self.qf2_target = copy.deepcopy(self.qf1), copy.deepcopy(self.qf2)
         self.actor_optimizer = adam(self.actor.parameters(), cfg.actor_lr)
@@ -281,7 +282,6 @@ class GAC:
         soft_update(self.value_target, self.value, cfg.tau)
         soft_update(self.qf1_target, self.qf1, cfg.tau)
         soft_update(self.qf2_target, self.qf2, cfg.tau)
-        soft_update(self.actor_target, self.actor, cfg.tau)
         self.updates += 1
         return {"value_loss": value_loss.item(), "q_loss": q_loss.item(), "q1": q1.mean().item(),
                 "actor_loss": actor_loss.item() if actor_loss is not None else float("nan"),
