@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from cugro_ros.core.evaluation.aggregate import stats
 from cugro_ros.core.files import write_json_atomic
 from cugro_ros.core.simulation import Transition
 
@@ -116,8 +117,7 @@ def run_benchmark(env_id: str, agents: list[str], seeds: list[int], steps: int, 
         values = np.array([[v for _, v in d["curve"]] for d in docs])
         summary[name] = {"steps": [s for s, _ in docs[0]["curve"]], "mean": values.mean(0).tolist(),
                          "min": values.min(0).tolist(), "max": values.max(0).tolist(),
-                         "final": {"mean": float(values[:, -1].mean()),
-                                   "std": float(values[:, -1].std(ddof=1)) if len(docs) > 1 else 0.0},
+                         "final": stats(values[:, -1].tolist()),
                          "wall_s": [d["wall_s"] for d in docs]}
     document = {"env": env_id, "steps": steps, "seeds": seeds, "profile": profile, "warmup": warmup,
                 "eval_every": eval_every, "eval_episodes": eval_episodes, "agents": summary,
@@ -149,6 +149,6 @@ def plot(document: dict[str, Any], path: Path) -> None:
 def markdown_table(document: dict[str, Any]) -> str:
     lines = ["| agent | final evaluation return (mean +- std over seeds) | wall time per run (s) |", "|---|---|---|"]
     for name, s in document["agents"].items():
-        lines.append(f"| {name} | {s['final']['mean']:.1f} +- {s['final']['std']:.1f} | "
+        lines.append(f"| {name} | {s['final']['mean']:.1f} +- {s['final']['std'] or 0.0:.1f} | "
                      f"{np.mean(s['wall_s']):.0f} |")
     return "\n".join(lines)

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from cugro_ros.core.evaluation.aggregate import stats
 from cugro_ros.core.files import write_json_atomic
 from cugro_ros.core.pump_turbine.training import THRESHOLDS, band_held, evaluate, threshold_returns, train, variant_of
 
@@ -125,21 +126,19 @@ def studies() -> dict[str, list[Experiment]]:
             "extended": extended}
 
 
-def _stats(values: list[float]) -> dict[str, Any]:
-    if not values:
-        return {"mean": None, "std": None, "min": None, "max": None}
-    a = np.asarray(values, dtype=float)
-    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0,
-            "min": float(a.min()), "max": float(a.max())}
+def _mean_std(s: dict[str, Any], digits: int) -> str:
+    """'mean +- std' of a core.evaluation.aggregate.stats entry (std 0 for a single seed)."""
+    return f"{s['mean']:.{digits}f} +- {s['std'] or 0.0:.{digits}f}"
 
 
 def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Best 15-episode average and episodes to each threshold over the seeds (unreached runs counted apart)."""
-    out: dict[str, Any] = {"best_average": _stats([r["best_average"] for r in runs]), "episodes_to": {}}
+    """Best 15-episode average and episodes to each threshold over the seeds (unreached runs counted apart),
+    each as core.evaluation.aggregate.stats gives it (mean, std, 95 % interval, n)."""
+    out: dict[str, Any] = {"best_average": stats([r["best_average"] for r in runs]), "episodes_to": {}}
     for p in THRESHOLDS:
         key = f"{int(round(p * 100))}"
         reached = [r["episodes_to"][key] for r in runs if r["episodes_to"][key] is not None]
-        out["episodes_to"][key] = {**_stats(reached), "reached": len(reached), "of": len(runs)}
+        out["episodes_to"][key] = {**stats(reached), "reached": len(reached), "of": len(runs)}
     return out
 
 
@@ -231,7 +230,7 @@ def validation_summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
         for key in runs[0]["validation"][kind]:
             rows = [r["validation"][kind][key] for r in runs]
             held = sum(band_held(x["heights"])[0] for x in rows)      # recomputed from the stored trajectory
-            out[f"{kind[:-1]} {key}"] = {"return": _stats([x["return"] for x in rows]), "held_band": held,
+            out[f"{kind[:-1]} {key}"] = {"return": stats([x["return"] for x in rows]), "held_band": held,
                                          "of": len(rows)}
     return out
 
@@ -315,7 +314,7 @@ def markdown_table(document: dict[str, Any]) -> str:
             return f"{t['mean']:.0f} ({t['reached']}/{t['of']})" if t["mean"] is not None else f"- (0/{t['of']})"
 
         lines.append(f"| {name} | {e['agent']} | {e['set_up']} | {e['learnable_parameters']} | "
-                     f"{s['best_average']['mean']:.2f} +- {s['best_average']['std']:.2f} | {to('95')} | {to('99')} |")
+                     f"{_mean_std(s['best_average'], 2)} | {to('95')} | {to('99')} |")
     return "\n".join(lines)
 
 
@@ -332,6 +331,6 @@ def validation_table(document: dict[str, Any]) -> str:
         cells = []
         for k in keys:
             v = e["validation"][k]
-            cells.append(f"{v['return']['mean']:.1f} +- {v['return']['std']:.1f} (held {v['held_band']}/{v['of']})")
+            cells.append(f"{_mean_std(v['return'], 1)} (held {v['held_band']}/{v['of']})")
         lines.append(f"| {name} | {e['agent']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
