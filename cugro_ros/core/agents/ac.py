@@ -14,26 +14,23 @@ rates 1e-3; entropy weight 10 %), Table 7 (gamma 0.99, L2 0.005); N = 32 is MATL
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
-from cugro_ros.core.agents.on_policy import OnPolicyAgent, Rollout, check_common, gaussian_entropy, gaussian_log_prob
+from cugro_ros.core.agents.on_policy import OnPolicyAgent, OnPolicyConfig, Rollout, gaussian_entropy, gaussian_log_prob
 
 
 @dataclass(frozen=True)
-class ACConfig:
-    actor_width: int = 32
-    critic_width: int = 32
+class ACConfig(OnPolicyConfig):
+    agent: ClassVar[str] = "ac"
     actor_lr: float = 1e-3
     critic_lr: float = 1e-3
     horizon: int = 32                 # N: steps per update
     update_at_episode_end: bool = True
-    gamma: float = 0.99
     gae_lambda: float = 1.0           # 1: the plain N-step return of Eq. 29
-    entropy_weight: float = 0.1
-    l2: float = 0.005
     batch_size: int = 1               # unused: the loop's minibatch size
 
     def __post_init__(self) -> None:
-        check_common(self, "ac")
+        super().__post_init__()
         if self.actor_lr <= 0:
             raise ValueError(f"ac: actor_lr must be > 0, got {self.actor_lr}")
 

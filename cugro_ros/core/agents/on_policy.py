@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -179,9 +180,27 @@ class OnPolicyAgent:
         raise NotImplementedError
 
 
-def check_common(cfg, name: str) -> None:
-    if not (cfg.actor_width >= 1 and cfg.critic_width >= 1 and cfg.critic_lr > 0 and cfg.horizon >= 1
-            and 0 <= cfg.gamma <= 1 and 0 <= cfg.gae_lambda <= 1 and cfg.entropy_weight >= 0 and cfg.l2 >= 0
-            and cfg.batch_size >= 1):
-        raise ValueError(f"{name}: widths, horizon, batch_size >= 1, critic_lr > 0, gamma and gae_lambda in "
-                         f"[0, 1], entropy_weight, l2 >= 0 needed, got {cfg}")
+@dataclass(frozen=True)
+class OnPolicyConfig:
+    """The hyperparameters AC, PPO and TRPO share, with PPO's and TRPO's defaults (Tables 7, 10 and 18:
+    NN3.5, 32 neurons; critic 1e-4; entropy weight 10 %; minibatch 128; gamma 0.99; L2 0.005; horizon
+    512 and GAE 0.95 are MATLAB's defaults). Each agent's config adds its own fields and checks."""
+
+    agent: ClassVar[str] = ""
+    actor_width: int = 32
+    critic_width: int = 32
+    critic_lr: float = 1e-4
+    horizon: int = 512                # steps per update
+    update_at_episode_end: bool = False
+    batch_size: int = 128
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    entropy_weight: float = 0.1
+    l2: float = 0.005
+
+    def __post_init__(self) -> None:
+        if not (self.actor_width >= 1 and self.critic_width >= 1 and self.critic_lr > 0 and self.horizon >= 1
+                and 0 <= self.gamma <= 1 and 0 <= self.gae_lambda <= 1 and self.entropy_weight >= 0
+                and self.l2 >= 0 and self.batch_size >= 1):
+            raise ValueError(f"{self.agent}: widths, horizon, batch_size >= 1, critic_lr > 0, gamma and gae_lambda "
+                             f"in [0, 1], entropy_weight, l2 >= 0 needed, got {self}")

@@ -16,31 +16,23 @@ MATLAB's defaults, which the thesis ran without restating them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 
-from cugro_ros.core.agents.on_policy import OnPolicyAgent, Rollout, check_common, gaussian_entropy, gaussian_log_prob
+from cugro_ros.core.agents.on_policy import OnPolicyAgent, OnPolicyConfig, Rollout, gaussian_entropy, gaussian_log_prob
 
 
 @dataclass(frozen=True)
-class PPOConfig:
-    actor_width: int = 32
-    critic_width: int = 32
+class PPOConfig(OnPolicyConfig):
+    agent: ClassVar[str] = "ppo"
     actor_lr: float = 1e-3
-    critic_lr: float = 1e-4
-    horizon: int = 512
-    update_at_episode_end: bool = False
     epochs: int = 3
-    batch_size: int = 128
     clip: float = 0.2
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    entropy_weight: float = 0.1
     normalize_advantages: bool = False   # MATLAB's default: none
-    l2: float = 0.005
 
     def __post_init__(self) -> None:
-        check_common(self, "ppo")
+        super().__post_init__()
         if not (self.actor_lr > 0 and self.epochs >= 1 and 0 < self.clip < 1):
             raise ValueError(f"ppo: actor_lr > 0, epochs >= 1, clip in (0, 1) needed, got {self}")
 

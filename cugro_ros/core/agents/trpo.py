@@ -16,32 +16,24 @@ defaults; the damping 0.1 is ours (with 1e-4 the tiny networks' F is near-singul
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 
-from cugro_ros.core.agents.on_policy import OnPolicyAgent, Rollout, check_common, gaussian_entropy, gaussian_log_prob
+from cugro_ros.core.agents.on_policy import OnPolicyAgent, OnPolicyConfig, Rollout, gaussian_entropy, gaussian_log_prob
 
 
 @dataclass(frozen=True)
-class TRPOConfig:
-    actor_width: int = 32
-    critic_width: int = 32
-    critic_lr: float = 1e-4
-    horizon: int = 512
-    update_at_episode_end: bool = False
+class TRPOConfig(OnPolicyConfig):
+    agent: ClassVar[str] = "trpo"
     kl_limit: float = 0.01            # delta, Eq. 36
     cg_iterations: int = 10
     damping: float = 0.1
     line_search_steps: int = 10
     epochs: int = 3                   # critic passes
-    batch_size: int = 128
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    entropy_weight: float = 0.1
-    l2: float = 0.005
 
     def __post_init__(self) -> None:
-        check_common(self, "trpo")
+        super().__post_init__()
         if not (self.kl_limit > 0 and self.cg_iterations >= 1 and self.damping >= 0 and self.line_search_steps >= 1
                 and self.epochs >= 1):
             raise ValueError(f"trpo: kl_limit > 0, cg_iterations, line_search_steps, epochs >= 1, damping >= 0 "
