@@ -366,9 +366,8 @@ class PipelineRun(Node):
                                   "policy_source": served.get("source"), "episodes": episodes,
                                   "seed": self.eval_seed})
         self.event("eval_done", position=position, seconds=sum(seconds))
-        for j, ret in enumerate(row["returns"]):            # one score-matrix row per step
+        for j, (ret, score) in enumerate(zip(row["returns"], row["scores"], strict=True)):   # a row per step
             self.metrics.scalar(f"eval/task_{j:02d}/return", ret, position)
-            score = (row.get("scores") or [None] * len(row["returns"]))[j]
             if score is not None:
                 self.metrics.scalar(f"eval/task_{j:02d}/score", score, position)
         self.metrics.flush()

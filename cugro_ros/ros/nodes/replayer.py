@@ -63,7 +63,7 @@ class _Replayer:
         self.skipped = 0
         self.skipped_reasons: Counter[str] = Counter()
         self.topics = set(args.topics) if args.topics else None
-        self.offset_ns = int(round(args.start_offset * 1e9))       # what is left of --start-offset
+        self.rewind()
         self.clock = None
         if args.clock is not None:
             from rclpy.qos import QoSProfile
@@ -84,6 +84,10 @@ class _Replayer:
             msg.clock.sec, msg.clock.nanosec = divmod(int(log_time_ns), 1_000_000_000)
             self.clock.publish(msg)
             self.clock_last = now
+
+    def rewind(self) -> None:
+        """Back to the start of the recording for a (new) round: the whole --start-offset to skip again."""
+        self.offset_ns = int(round(self.args.start_offset * 1e9))     # what is left of it, in ns
 
     def wanted(self, topic: str) -> bool:
         return self.topics is None or topic in self.topics
@@ -256,7 +260,7 @@ def replay(args: argparse.Namespace) -> int:
                 rounds += 1
                 if not args.loop:
                     break
-                replayer.offset_ns = int(round(args.start_offset * 1e9))
+                replayer.rewind()
                 print(f"cugro replay: round {rounds} done, looping", file=sys.stderr, flush=True)
         replayer.wait_acked()
         elapsed = time.monotonic() - started
