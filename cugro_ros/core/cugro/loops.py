@@ -122,11 +122,11 @@ class ProgressLog:
     def __init__(self, enabled: bool = True, stream=None):
         self.enabled = enabled and is_main_process()
         self.stream = stream or sys.stderr
-        self.metrics = None       # a core.metrics.Metrics while a run directory records them
+        self.metrics = None       # a core.metrics.Metrics while a run directory records them (rank 0 only)
 
     def scalar(self, tag: str, value: float, step: int) -> None:
-        """A training loss or evaluation score for TensorBoard (rank 0, only while `metrics` is set)."""
-        if self.metrics is not None and is_main_process():
+        """A training loss or evaluation score for TensorBoard (only while `metrics` is set)."""
+        if self.metrics is not None:
             self.metrics.scalar(tag, value, step)
 
     def bar(self, total: int, desc: str):
