@@ -130,7 +130,10 @@ def test_a_default_qos_client_gets_actions_and_hostile_numbers_never_give_a_non_
                  and int(d[2]["rejected_not_finite"]) == 2 and int(d[2]["actions"]) >= 2,
                  "the hostile observations counted and the next good one answered", procs=(policy,))
     assert len(c.actions) >= 2 and all(a.shape == (6,) and np.all(np.isfinite(a)) for a in c.actions)
-    level, message, values = c.last_diag("policy")
+    # The report of the period in which the last of them was rejected warns (a later period's report,
+    # with nothing new rejected, is OK again: which one came last depended on timing).
+    level, message, values = next(d for d in c.diagnostics["policy"]
+                                  if int(d[2]["rejected_overflow"]) == 2 and int(d[2]["rejected_not_finite"]) == 2)
     assert level == 1 and "rejected" in message, (level, message)
     policy.stop_and_check_clean()
 
