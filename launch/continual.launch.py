@@ -3,6 +3,8 @@
     ros2 launch cugro_ros continual.launch.py                          # config/pipeline_default.yaml
     ros2 launch cugro_ros continual.launch.py profile:=quick           # config/pipeline_quick.yaml
     ros2 launch cugro_ros continual.launch.py params_file:=/path/to/my_pipeline.yaml
+    ros2 launch cugro_ros continual.launch.py namespace:=robot1        # /robot1/simulator, /robot1/clock, ...
+    ros2 launch cugro_ros continual.launch.py use_sim_time:=true       # every node but the simulators
 
 Nodes (every one gets `--params-file <profile>`; see docs/pipeline.md):
 
@@ -19,18 +21,25 @@ evaluation; under launch, Ctrl-C does that, and every node exits 0). The recorde
 announces each task's file on the collector's report, the last one included, so every task is
 learned under launch too. Paths in the profile are relative to the working directory of the launch;
 announced paths are absolute. test/test_outside_clients.py starts these nodes as launch does.
+
+`namespace` moves every node, and /clock and /diagnostics, under it (as `cugro pipeline --namespace`),
+so two pipelines share a ROS domain without crosstalk; the nodes then read a copy of the parameter file
+with its sections under the namespace (a section matches a node's full name), written to a temp file.
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
 
+import yaml
 from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from cugro_ros.runs.topology import NODES  # the one node table, shared with `cugro pipeline`
+# the one node table and its naming rules, shared with `cugro pipeline`
+from cugro_ros.runs.topology import NODES, namespaced_parameters, node_namespace, pipeline_namespace, remappings
 from launch import LaunchDescription
 
 PACKAGE = "cugro_ros"
@@ -44,13 +53,28 @@ def _params_file(context) -> str:
     return os.path.join(get_package_share_directory(PACKAGE), "config", f"pipeline_{profile}.yaml")
 
 
+def _namespaced_params_file(params: str, namespace: str) -> str:
+    with open(params) as f:
+        data = yaml.safe_load(f)
+    fd, path = tempfile.mkstemp(prefix="cugro_pipeline_", suffix=".yaml")
+    with os.fdopen(fd, "w") as f:
+        yaml.safe_dump(namespaced_parameters(data, namespace), f, sort_keys=False)
+    return path
+
+
 def _nodes(context, *args, **kwargs):
     params = _params_file(context)
     if not os.path.isfile(params):
         raise RuntimeError(f"pipeline profile {params} does not exist")
-    common = {"package": PACKAGE, "output": "screen", "emulate_tty": True, "parameters": [params]}
-    return [Node(executable=n.executable, name=n.name, namespace=n.namespace or None,
-                 remappings=list(n.remaps), **common) for n in NODES]
+    namespace = pipeline_namespace(LaunchConfiguration("namespace").perform(context))
+    if namespace:
+        params = _namespaced_params_file(params, namespace)
+    sim_time = LaunchConfiguration("use_sim_time").perform(context).lower() in ("true", "1", "yes")
+    common = {"package": PACKAGE, "output": "screen", "emulate_tty": True}
+    return [Node(executable=n.executable, name=n.name, namespace=node_namespace(n, namespace) or None,
+                 remappings=remappings(n, namespace),
+                 parameters=[params] + ([{"use_sim_time": True}] if sim_time and not n.publishes_clock else []),
+                 **common) for n in NODES]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -59,5 +83,9 @@ def generate_launch_description() -> LaunchDescription:
                               description="pipeline profile: config/pipeline_<profile>.yaml (default, quick, test)"),
         DeclareLaunchArgument("params_file", default_value="",
                               description="a pipeline parameter file (overrides `profile`)"),
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="ROS namespace of the whole pipeline, /clock and /diagnostics included"),
+        DeclareLaunchArgument("use_sim_time", default_value="false",
+                              description="every node but the simulators follows the simulator's /clock"),
         OpaqueFunction(function=_nodes),
     ])

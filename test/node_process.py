@@ -140,9 +140,13 @@ def ros_args_of_launch_node(kwargs: dict) -> list[str]:
     """The command-line equivalent of a launch Node: name, namespace, remappings, parameter files."""
     args = ["-r", f"__node:={kwargs['name']}"]
     if kwargs.get("namespace"):
-        args += ["-r", f"__ns:=/{kwargs['namespace']}"]
+        args += ["-r", f"__ns:=/{kwargs['namespace'].lstrip('/')}"]
     for src, dst in kwargs.get("remappings") or ():
         args += ["-r", f"{src}:={dst}"]
     for params in kwargs.get("parameters") or ():
-        args += ["--params-file", str(params)]
+        if isinstance(params, dict):   # launch_ros passes a dict as `-p name:=value` (through a temp file)
+            for key, value in params.items():
+                args += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
+        else:
+            args += ["--params-file", str(params)]
     return args

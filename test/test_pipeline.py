@@ -177,7 +177,10 @@ def test_ctrl_c_stops_every_node_and_keeps_the_finished_files(tmp_path):
         assert "Traceback" not in log.read_text(), log
 
 
-def test_the_launch_file_and_the_coordinator_start_the_same_nodes_from_the_one_table(tmp_path):
+@pytest.mark.parametrize("namespace,sim_time", [("", False), ("robot1", True), ("/fleet/robot_2/", False)])
+def test_the_launch_file_and_the_coordinator_start_the_same_nodes_from_the_one_table(tmp_path, namespace, sim_time):
+    import yaml
+
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
     from node_process import ROOT as REPO
     from node_process import launch_file_nodes, ros_args_of_launch_node
@@ -187,21 +190,93 @@ def test_the_launch_file_and_the_coordinator_start_the_same_nodes_from_the_one_t
     from cugro_ros.runs.topology import NODES
 
     params = REPO / "config" / "pipeline_test.yaml"
-    launched = launch_file_nodes(REPO / "launch" / "continual.launch.py", params_file=str(params))
+    launched = launch_file_nodes(REPO / "launch" / "continual.launch.py", params_file=str(params),
+                                 namespace=namespace, use_sim_time=str(sim_time).lower())
+    ns = "/" + namespace.strip("/") if namespace else ""
     assert [(n["executable"], n["name"], n.get("namespace") or "") for n in launched] == \
-        [(n.executable, n.name, n.namespace) for n in NODES]
-    procs = node_processes(load_profile(params), tmp_path)
+        [(n.executable, n.name, ns + (f"/{n.namespace}" if n.namespace else "")) for n in NODES]
+    procs = node_processes(load_profile(params), tmp_path, namespace, sim_time)
 
     def pairs(args: list[str]) -> set[tuple[str, str]]:
-        return {(args[i], args[i + 1]) for i in range(len(args) - 1) if args[i] in ("-r", "--params-file", "-p")}
+        return {(args[i], args[i + 1]) for i in range(len(args) - 1) if args[i] in ("-r", "-p")}
+
+    def params_file(args: list[str]) -> dict:
+        return yaml.safe_load(pathlib.Path(args[args.index("--params-file") + 1]).read_text())
 
     for spec, n in zip(NODES, launched, strict=True):
         # the coordinator passes what launch passes (the node name aside: the executable's default is
-        # the same), plus this run's directories
-        expected = pairs(ros_args_of_launch_node(n)) - {("-r", f"__node:={spec.name}")}
-        got = pairs(procs[spec.key].args)
-        assert expected <= got, (spec.key, expected - got)
-        assert {p for p, _ in spec.run_dir_params} == {v.split(":=")[0] for k, v in got - expected if k == "-p"}
+        # the same), plus this run's directories; the parameter files say the same
+        launch_args, got = ros_args_of_launch_node(n), procs[spec.key].args
+        expected = pairs(launch_args) - {("-r", f"__node:={spec.name}")}
+        assert expected <= pairs(got), (spec.key, expected - pairs(got))
+        assert {p for p, _ in spec.run_dir_params} == \
+            {v.split(":=")[0] for k, v in pairs(got) - expected if k == "-p"}
+        assert params_file(launch_args) == params_file(got)
+        assert ("-p", "use_sim_time:=true") in pairs(got) if sim_time and not spec.publishes_clock \
+            else all("use_sim_time" not in a for a in got)
+        if ns:   # the sections are where a node under the namespace looks them up; the ROS-wide topics moved too
+            section = params_file(got)
+            for token in ns.strip("/").split("/") + list(spec.section):
+                section = section[token]
+            assert section["ros__parameters"] == load_profile(params).params(spec.key)
+            assert {("-r", f"/clock:={ns}/clock"), ("-r", f"/diagnostics:={ns}/diagnostics")} <= pairs(got)
+        else:
+            assert params_file(got) == yaml.safe_load(params.read_text())
+
+
+def test_a_namespace_ros_would_refuse_is_refused_before_anything_starts(tmp_path):
+    result = subprocess.run([*_command(tmp_path / "run"), "--namespace", "robot-1"], cwd=ROOT, env=_env(),
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "not a valid ROS name token" in result.stderr, result.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_two_namespaced_pipelines_share_a_domain_without_crosstalk(tmp_path, rclpy_context):
+    """Two `cugro pipeline --namespace` runs at once in this session's one ROS domain (the second with sim time):
+    each learns and evaluates its own data only, and a graph observer in the root namespace sees no topic
+    outside the two namespaces (the ROS-wide /clock and /diagnostics moved in as well)."""
+    import rclpy
+    from mcap.reader import make_reader
+    from rclpy.executors import SingleThreadedExecutor
+
+    runs = {"robot1": tmp_path / "r1", "robot2": tmp_path / "r2"}
+    procs = {ns: subprocess.Popen([*_command(out), "--namespace", ns] + (["--use-sim-time"] if ns == "robot2" else []),
+                                  cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for ns, out in runs.items()}
+    observer = rclpy.create_node("observer", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(observer)
+    seen: set[str] = set()
+    try:
+        deadline = time.monotonic() + 600
+        while any(p.poll() is None for p in procs.values()) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.2)
+            seen |= {name for name, _ in observer.get_topic_names_and_types()}
+        outputs = {ns: p.communicate(timeout=30)[0] for ns, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        executor.shutdown()
+        observer.destroy_node()
+    for ns, out in runs.items():
+        assert procs[ns].returncode == 0, outputs[ns][-3000:]
+        doc = json.loads((out / "results.json").read_text())
+        assert doc["pipeline"]["complete"] and doc["pipeline"]["namespace"] == f"/{ns}"
+        files = sorted((out / "datasets").glob("*.mcap"))
+        assert len(files) == 2 and all(len(read_dataset(f)) == 240 for f in files)   # no transition of the other
+        manifest = json.loads((out / "checkpoints" / "task_01" / "manifest.json").read_text())
+        assert [t["fingerprint"] for t in manifest["tasks"]] == [dataset_fingerprint(read_dataset(f)) for f in files]
+        assert all(s["checkpoint"].startswith(str(out)) for s in doc["pipeline"]["policy_switches"])
+        with open(files[0], "rb") as f:
+            topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+        assert topics == {f"/{ns}/task", f"/{ns}/transition"}, topics
+    with open(sorted((runs["robot2"] / "datasets").glob("*.mcap"))[-1], "rb") as f:   # sim time: the recording's
+        stamps = [m.log_time for _, _, m in make_reader(f).iter_messages()]              # clock is the simulator's
+    assert max(stamps) < 60 * 10**9 and stamps == sorted(stamps), stamps[-5:]
+    shared = {"/rosout", "/parameter_events"}
+    assert {"/robot1/clock", "/robot2/clock", "/robot1/diagnostics", "/robot2/transition"} <= seen, sorted(seen)
+    assert all(t in shared or t.startswith(("/robot1/", "/robot2/")) for t in seen), sorted(seen)
 
 
 def test_the_table_stops_producers_first_and_starts_the_collector_last():

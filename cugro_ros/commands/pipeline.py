@@ -17,6 +17,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None,
                         help="run directory (datasets/, checkpoints/, logs/, results.json, PNGs); default: the "
                         "profile's pipeline.out_dir/<timestamp>. An existing run directory is refused.")
+    parser.add_argument("--namespace", default="",
+                        help="run every node (and the coordinator) under this ROS namespace, e.g. robot1: "
+                        "/robot1/simulator, /robot1/dataset, /robot1/clock, ...; pipelines in different namespaces "
+                        "run side by side in one ROS domain without sharing a topic (default: the root)")
+    parser.add_argument("--use-sim-time", action="store_true",
+                        help="start every node but the simulators with use_sim_time:=true: they follow the "
+                        "collection simulator's /clock (recorder log times, learner announcement stamps)")
     parser.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files (by default the "
                         "learner's phase losses and the score matrix go to RUN/tensorboard/)")
 
@@ -34,7 +41,13 @@ def run(args: argparse.Namespace) -> int:
     from cugro_ros.ros.coordinator import run_pipeline
     from cugro_ros.ros.nodes.simulator import SimulatorConfig, build_sequence
     from cugro_ros.runs.pipeline_profile import ConfigError, load_profile, resolve_profile
+    from cugro_ros.runs.topology import pipeline_namespace
 
+    try:
+        namespace = pipeline_namespace(args.namespace)
+    except ValueError as exc:
+        print(f"cugro pipeline: --namespace: {exc}", file=sys.stderr)
+        return 2
     try:
         profile = load_profile(resolve_profile(args.config))
         if args.no_tensorboard:
@@ -57,9 +70,10 @@ def run(args: argparse.Namespace) -> int:
           f"  {num_tasks} task(s): " + ", ".join(t.describe() for t in tasks[:num_tasks]) +
           f"\n  method {method}, learner config '{profile.params('learner').get('config', 'cpu')}', "
           f"{profile.settings.eval_episodes} closed-loop episodes per task and row\n"
-          f"  run directory {run_dir} (ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}, discovery on loopback)", flush=True)
+          f"  run directory {run_dir} (ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']}, discovery on loopback, "
+          f"namespace {namespace or '/'}{', sim time' if args.use_sim_time else ''})", flush=True)
 
-    code, written, wall = run_pipeline(profile, run_dir, num_tasks, method)
+    code, written, wall = run_pipeline(profile, run_dir, num_tasks, method, namespace, args.use_sim_time)
     kept = {"datasets": sorted(str(p) for p in (run_dir / "datasets").glob("*.mcap")),
             "checkpoints": sorted(str(p) for p in (run_dir / "checkpoints").glob("task_[0-9][0-9]"))}
     print(f"cugro pipeline: {len(kept['datasets'])} dataset file(s) in {run_dir / 'datasets'}, "

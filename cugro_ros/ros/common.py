@@ -20,10 +20,12 @@ import rclpy
 import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from cugro_ros.core.tasks import TaskSpec
@@ -93,6 +95,19 @@ def task_msg(spec: TaskSpec) -> String:
 
 def json_msg(payload: dict[str, Any]) -> String:
     return String(data=json.dumps(payload, sort_keys=True))
+
+
+def wall_timer(node: Node, period_s: float, callback: Callable[[], Any]) -> Timer:
+    """A timer on steady time. Housekeeping (polling, diagnostics, watchdogs, a realtime step) keeps its
+    period under use_sim_time, when /clock may stand still: a paused or lockstep simulator's clock waits for
+    the very nodes whose timers would wait for it. Stamps (recorder log time, headers) use the node's clock."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def stamp_ns(node: Node) -> int:
+    """Now on the node's clock, in ns: system time, or the simulator's /clock under use_sim_time (0 until the
+    first /clock message arrives, as rclpy's clock reports it)."""
+    return node.get_clock().now().nanoseconds
 
 
 def diagnostic_status(node: Node, message: str, values: dict[str, Any], level: int = 0) -> DiagnosticArray:

@@ -19,6 +19,10 @@ and then only watches and drives topics and services:
    (task_index := j restarts it, so episode e is reset with seed + e as in `cugro evaluate`), and
    the returns arrive on /eval/episode_return. Each row of the score matrix is printed as it comes.
 
+Every name is relative to the pipeline's namespace (`cugro pipeline --namespace robot1`: /robot1/dataset,
+/robot1/eval/policy, ..., and /robot1/clock, /robot1/diagnostics), so pipelines in one ROS domain share
+nothing; the nodes then read RUN/params.yaml, the profile with its sections moved under the namespace.
+
 At the end (or on Ctrl-C, with what is there) it writes RUN/results.json and the PNG plots and
 stops the nodes in order (producers first, the recorder after them so its file is complete), each
 with SIGINT, so every finished dataset and checkpoint is kept.
@@ -34,6 +38,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -50,14 +55,14 @@ from cugro_ros.core.metrics import Metrics
 from cugro_ros.ros import common
 from cugro_ros.ros.node_processes import NodeProcess, child_env
 from cugro_ros.runs.pipeline_profile import PipelineProfile, ScoreBoard
-from cugro_ros.runs.topology import NODES, ros_arguments, stop_groups
+from cugro_ros.runs.topology import NODES, namespaced_parameters, pipeline_namespace, ros_arguments, stop_groups
 
 HISTORY_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          history=HistoryPolicy.KEEP_LAST)
 REQUEST_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST)
 DIAG_NAMES = {"/collector": "collector", "/recorder": "recorder", "/policy": "policy", "/eval/policy": "policy",
-              "/learner": "learner"}
+              "/learner": "learner"}   # a status's name (the node's fully qualified name) below the namespace
 
 
 class PipelineError(RuntimeError):
@@ -68,10 +73,23 @@ class Interrupted(Exception):
     """Ctrl-C / SIGTERM."""
 
 
-def node_processes(profile: PipelineProfile, run: Path) -> dict[str, NodeProcess]:
+def params_file(profile: PipelineProfile, run: Path, namespace: str = "") -> Path:
+    """The parameter file the nodes get: the profile itself, or in a namespace RUN/params.yaml (its sections
+    under the namespace, as launch's `namespace` argument writes it too)."""
+    if not pipeline_namespace(namespace):
+        return profile.path
+    path = run / "params.yaml"
+    path.write_text(yaml.safe_dump(namespaced_parameters(profile.data, namespace), sort_keys=False))
+    return path
+
+
+def node_processes(profile: PipelineProfile, run: Path, namespace: str = "",
+                   use_sim_time: bool = False) -> dict[str, NodeProcess]:
     """The topology's nodes (runs/topology.py) with the profile and this run's directories."""
     dirs = {"checkpoints": str(run / "checkpoints"), "datasets": str(run / "datasets")}
-    return {node.key: NodeProcess(node.key, node.executable, ros_arguments(node, str(profile.path), dirs),
+    params = str(params_file(profile, run, namespace))
+    return {node.key: NodeProcess(node.key, node.executable,
+                                  ros_arguments(node, params, dirs, namespace, use_sim_time),
                                   run / "logs" / f"{node.key}.log") for node in NODES}
 
 
@@ -88,12 +106,14 @@ def _duration(seconds: float | None) -> str:
 
 class PipelineRun(Node):
     def __init__(self, profile: PipelineProfile, run_dir: Path, num_tasks: int, method: str,
-                 print_fn: Callable[[str], None] = print, **node_kwargs: Any):
-        super().__init__("pipeline", **node_kwargs)
+                 print_fn: Callable[[str], None] = print, namespace: str = "", use_sim_time: bool = False,
+                 **node_kwargs: Any):
+        self.namespace = pipeline_namespace(namespace)
+        super().__init__("pipeline", namespace=self.namespace or "/", **node_kwargs)
         self.profile, self.run_dir, self.num_tasks = profile, run_dir, num_tasks
         self.settings = profile.settings
         self.print = print_fn
-        self.processes = node_processes(profile, run_dir)
+        self.processes = node_processes(profile, run_dir, self.namespace, use_sim_time)
         self.eval_seed = int(profile.params("eval_simulator").get("seed", 0))
         self.board = ScoreBoard(method, num_tasks)
         # each score-matrix row as TensorBoard scalars (the learner writes its losses under checkpoints/tensorboard)
@@ -116,19 +136,20 @@ class PipelineRun(Node):
         self._progress_token: tuple = ()
         self._rate_mark = (time.monotonic(), 0, 0)   # (time, collector steps, task) at the last status line
 
-        self.create_subscription(String, "/dataset", self._on_dataset, HISTORY_QOS)
-        self.create_subscription(String, "/checkpoint", self._on_checkpoint, HISTORY_QOS)
-        self.create_subscription(String, "/eval/policy/active", self._on_active, HISTORY_QOS)
-        self.create_subscription(String, "/collector/done", self._on_collector_done, HISTORY_QOS)
-        self.create_subscription(String, "/learner/progress", self._on_learner_progress, 10)
-        self.create_subscription(Float64MultiArray, "/eval/episode_return",
+        # relative names: in the pipeline's namespace (the nodes' /diagnostics is remapped there when it has one)
+        self.create_subscription(String, "dataset", self._on_dataset, HISTORY_QOS)
+        self.create_subscription(String, "checkpoint", self._on_checkpoint, HISTORY_QOS)
+        self.create_subscription(String, "eval/policy/active", self._on_active, HISTORY_QOS)
+        self.create_subscription(String, "collector/done", self._on_collector_done, HISTORY_QOS)
+        self.create_subscription(String, "learner/progress", self._on_learner_progress, 10)
+        self.create_subscription(Float64MultiArray, "eval/episode_return",
                                  lambda m: self.eval_returns.append(list(m.data)), common.STREAM_QOS)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
-        self.learn_pub = self.create_publisher(String, "/learner/learn", REQUEST_QOS)
-        self.pause_client = self.create_client(SetBool, "/eval/simulator/pause")
-        self.hold_client = self.create_client(SetBool, "/eval/policy/hold")
-        self.sim_params = self.create_client(SetParameters, "/eval/simulator/set_parameters")
-        self.policy_params = self.create_client(SetParameters, "/eval/policy/set_parameters")
+        self.create_subscription(DiagnosticArray, "diagnostics", self._on_diagnostics, 50)
+        self.learn_pub = self.create_publisher(String, "learner/learn", REQUEST_QOS)
+        self.pause_client = self.create_client(SetBool, "eval/simulator/pause")
+        self.hold_client = self.create_client(SetBool, "eval/policy/hold")
+        self.sim_params = self.create_client(SetParameters, "eval/simulator/set_parameters")
+        self.policy_params = self.create_client(SetParameters, "eval/policy/set_parameters")
         self.executor_ = SingleThreadedExecutor(context=self.context)
         self.executor_.add_node(self)
 
@@ -173,7 +194,8 @@ class PipelineRun(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            key = DIAG_NAMES.get(status.name)
+            name = status.name
+            key = DIAG_NAMES.get(name[len(self.namespace):]) if name.startswith(self.namespace + "/") else None
             if key:
                 self.diagnostics[key] = {kv.key: kv.value for kv in status.values} | {"_message": status.message}
 
@@ -308,7 +330,7 @@ class PipelineRun(Node):
             self.wait_for(client.service_is_ready, f"the service {client.srv_name}", timeout)
         self.call(self.pause_client, SetBool.Request(data=True), "pausing the evaluation simulator")
         # The recorder must hear the first transition; the learner only needs to be up (announcements are latched).
-        self.wait_for(lambda: self.count_subscribers("/transition") >= 1 and bool(self.learner_progress),
+        self.wait_for(lambda: self.count_subscribers("transition") >= 1 and bool(self.learner_progress),
                       "the recorder and the learner", timeout)
         for node in NODES:
             if node.starts_last:
@@ -389,6 +411,7 @@ class PipelineRun(Node):
                     for d in self.datasets]
         extra = {"pipeline": {
             "profile": str(self.profile.path), "run_dir": str(self.run_dir), "transport": "ros2 topics (Fast DDS)",
+            "namespace": self.namespace or "/",
             "wall_seconds": round(time.monotonic() - self.started, 1), "complete": len(self.board.rows) ==
             self.num_tasks, "eval_episodes": self.settings.eval_episodes, "eval_seed": self.eval_seed,
             "timeline": self.timeline, "policy_switches": self.policy_active,
@@ -430,8 +453,8 @@ class PipelineRun(Node):
         super().destroy_node()
 
 
-def run_pipeline(profile: PipelineProfile, run_dir: Path, num_tasks: int,
-                 method: str) -> tuple[int, list[Path], str]:
+def run_pipeline(profile: PipelineProfile, run_dir: Path, num_tasks: int, method: str, namespace: str = "",
+                 use_sim_time: bool = False) -> tuple[int, list[Path], str]:
     """`cugro pipeline` once the profile is read: init rclpy, run the coordinator until every task is
     learned and evaluated (or Ctrl-C / an error), write the results, stop the nodes, shut down.
     Returns (exit code, files written, wall time as shown).
@@ -440,7 +463,8 @@ def run_pipeline(profile: PipelineProfile, run_dir: Path, num_tasks: int,
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = PipelineRun(profile, run_dir, num_tasks, method, print_fn=lambda text: print(text, flush=True))
+    node = PipelineRun(profile, run_dir, num_tasks, method, print_fn=lambda text: print(text, flush=True),
+                       namespace=namespace, use_sim_time=use_sim_time)
 
     def on_signal(signum, frame) -> None:
         if node.stop_requested:   # a second Ctrl-C: stop waiting for the nodes

@@ -165,9 +165,9 @@ class CollectorNode(Node):
                         "abandoned_tasks": 0, "failed_tasks": 0, "task_restarts": 0, "non_finite_actions": 0}
         self._collection_over = False
         self._diag_last = (time.monotonic(), 0, 0)
-        self.create_timer(self._params.diagnostics_period_s, self._on_diagnostics)
-        self.create_timer(POLL_PERIOD_S, self._on_poll)
-        self._eval_timer = self.create_timer(EVAL_PERIOD_S, self._on_evaluate)
+        common.wall_timer(self, self._params.diagnostics_period_s, self._on_diagnostics)
+        common.wall_timer(self, POLL_PERIOD_S, self._on_poll)
+        self._eval_timer = common.wall_timer(self, EVAL_PERIOD_S, self._on_evaluate)
         self._eval_timer.cancel()  # reset() when a task finishes
         self.get_logger().info(f"collector ready: profile '{self._config.name}', {self._config.steps} steps per "
                                f"task ({self._config.warmup_steps} warm-up), agent {self._config.agent}, "

@@ -208,17 +208,18 @@ class LearnerNode(Node):
             stream_qos = QoSProfile(depth=self._params.stream_queue_depth, reliability=ReliabilityPolicy.RELIABLE,
                                     durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
             self.create_subscription(String, common.TASK_TOPIC,
-                                     lambda data: self._stream.append((0, data, time.time_ns())),
+                                     lambda data: self._stream.append((0, data, common.stamp_ns(self))),
                                      common.LATCHED_QOS, raw=True,
                                      qos_overriding_options=QoSOverridingOptions.with_default_policies())
             self.create_subscription(Float64MultiArray, common.TRANSITION_TOPIC,
-                                     lambda data: self._stream.append((1, data, time.time_ns())), stream_qos, raw=True)
+                                     lambda data: self._stream.append((1, data, common.stamp_ns(self))), stream_qos,
+                                     raw=True)
         self._start_worker()
         self._announce_latest()
         self._last_progress = 0.0
         self._diag_last = time.monotonic()
-        self.create_timer(POLL_PERIOD_S, self._on_poll)
-        self.create_timer(self._params.diagnostics_period_s, self._on_diagnostics)
+        common.wall_timer(self, POLL_PERIOD_S, self._on_poll)
+        common.wall_timer(self, self._params.diagnostics_period_s, self._on_diagnostics)
         p = self._params
         self.get_logger().info(
             f"learner ready: method {self._setup['method']}, config '{p.config}'"
@@ -523,7 +524,7 @@ class LearnerNode(Node):
         payload = {"path": entry["checkpoint"], "position": entry["position"], "num_tasks": len(self.learned),
                    "method": self._setup["method"], "task_spec": entry["spec"],
                    "tasks": [e["spec"] for e in self.learned], "dataset_paths": entry.get("paths", []),
-                   "checkpoints": [e["checkpoint"] for e in self.learned], "stamp_ns": time.time_ns()}
+                   "checkpoints": [e["checkpoint"] for e in self.learned], "stamp_ns": common.stamp_ns(self)}
         self._checkpoint_pub.publish(common.json_msg(payload))
 
     def _announce_latest(self) -> None:

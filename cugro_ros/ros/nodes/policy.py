@@ -194,8 +194,8 @@ class PolicyNode(Node):
         self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.CONTROL_QOS,
                                  qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_service(SetBool, "~/hold", self._on_hold)
-        self.create_timer(POLL_PERIOD_S, self._on_poll)
-        self.create_timer(self._params.diagnostics_period_s, self._on_diagnostics)
+        common.wall_timer(self, POLL_PERIOD_S, self._on_poll)
+        common.wall_timer(self, self._params.diagnostics_period_s, self._on_diagnostics)
         if self.served is not None:
             self._switched(self.served)
         self._update_head()

@@ -155,7 +155,7 @@ class RecorderNode(Node):
         self.create_subscription(String, p.returns_topic, self._on_returns, common.LATCHED_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._last_diag = (time.monotonic(), 0, 0)
-        self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+        common.wall_timer(self, p.diagnostics_period_s, self._publish_diagnostics)
         self._writer = threading.Thread(target=self._writer_loop, name="recorder-writer", daemon=True)
         self._writer.start()
         self.context.on_shutdown(self.finish)  # a context shut down under us still finishes the file
@@ -228,11 +228,11 @@ class RecorderNode(Node):
     # Callbacks: stamp and queue, nothing else (the writer thread does the work)
 
     def _on_transition(self, data: bytes) -> None:
-        self._queue.append((_TRANSITION, data, time.time_ns()))
+        self._queue.append((_TRANSITION, data, common.stamp_ns(self)))
         self._received += 1
 
     def _on_task(self, data: bytes) -> None:
-        self._queue.append((_TASK, data, time.time_ns()))
+        self._queue.append((_TASK, data, common.stamp_ns(self)))
 
     def _on_returns(self, msg: String) -> None:
         try:
@@ -244,7 +244,7 @@ class RecorderNode(Node):
         returns = (finite_or_none(report.get("behavior_return")), finite_or_none(report.get("random_return")))
         count = report.get("transitions")
         count = count if isinstance(count, int) and not isinstance(count, bool) and count >= 0 else None
-        self._queue.append((_RETURNS, (spec, returns, count), time.time_ns()))
+        self._queue.append((_RETURNS, (spec, returns, count), common.stamp_ns(self)))
 
     # ---------------------------------------------------------------------------------------
     # The writer thread

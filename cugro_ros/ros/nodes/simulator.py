@@ -190,11 +190,11 @@ class SimulatorNode(Node):
         self._sim: TaskSimulator | None = None
         self._clock_msg = Clock()
 
-        self._housekeeping = self.create_timer(HOUSEKEEPING_PERIOD_S, self._on_housekeeping)
-        self.create_timer(0.1, self._on_resend_check)
+        self._housekeeping = common.wall_timer(self, HOUSEKEEPING_PERIOD_S, self._on_housekeeping)
+        common.wall_timer(self, 0.1, self._on_resend_check)
         self._realtime_timer = None
         self._diag_last = (time.monotonic(), 0, 0, 0)  # time, total steps, rejections, missed
-        self.create_timer(self._cfg.diagnostics_period_s, self._on_diagnostics)
+        common.wall_timer(self, self._cfg.diagnostics_period_s, self._on_diagnostics)
         self._begin_task(settle=False)
         self._configure_mode()
 
@@ -329,7 +329,7 @@ class SimulatorNode(Node):
         if self._cfg.mode == "realtime":
             if previous == "lockstep" and self._pending is not None:
                 self._held, self._fresh, self._pending = self._pending, True, None
-            self._realtime_timer = self.create_timer(1.0 / self._cfg.rate_hz, self._on_tick)
+            self._realtime_timer = common.wall_timer(self, 1.0 / self._cfg.rate_hz, self._on_tick)
         elif previous == "realtime" and self._fresh and self._phase == self.RUNNING and not self._paused:
             # The answer to the last published observation is already here: step it, or lockstep stalls.
             self._fresh = False
