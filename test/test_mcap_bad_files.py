@@ -42,6 +42,18 @@ def test_good_file_reads(tmp_path: Path):
     assert len(read_dataset(good_file(tmp_path / "ok.mcap"))) == 300
 
 
+def test_a_file_recorded_with_the_earlier_per_field_layout_reads_the_same(tmp_path: Path):
+    """Files recorded before the one-dimensional layout (one dim per field, offset in `stride`) stay readable."""
+    w = DatasetWriter(tmp_path / "legacy.mcap", SPEC, chunk_transitions=100)
+    w.write_task()
+    w.write_rows(cdr.encode_transitions(cdr.transition_cdr(LAYOUT, LAYOUT.legacy_dims()), vectors(250)),
+                 1000 + np.arange(250))
+    w.finish()
+    legacy, current = read_dataset(tmp_path / "legacy.mcap"), read_dataset(good_file(tmp_path / "now.mcap", 250))
+    for field in ("obs", "actions", "rewards", "next_obs", "terminated", "truncated", "episode", "step"):
+        np.testing.assert_array_equal(getattr(legacy, field), getattr(current, field))
+
+
 def test_not_an_mcap_file(tmp_path: Path):
     path = tmp_path / "notes.mcap"
     path.write_text("obs,action,reward\n1,2,3\n")

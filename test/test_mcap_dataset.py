@@ -119,7 +119,10 @@ def test_rosbags_anyreader_decodes_the_same_values(tmp_path: Path, hopper_ds: Da
         for conn, _, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == "/transition":
-                assert [d.label for d in msg.layout.dim][:3] == ["seq", "episode", "step"]
+                # a one-dimensional array as MultiArrayLayout defines it, the label naming the fields
+                (dim,) = msg.layout.dim
+                assert dim.label.split(",")[:4] == ["seq", "episode", "step", "obs:11"] and msg.layout.data_offset == 0
+                assert dim.size == dim.stride == len(msg.data)
                 rows.append(msg.data)
             else:
                 tasks.append(msg.data)

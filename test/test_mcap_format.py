@@ -65,6 +65,26 @@ def test_cdr_matches_rclpy_serialization(dims):
     np.testing.assert_array_equal(cdr.decode_transitions(c, ours), values)
 
 
+def test_the_layout_is_a_one_dimensional_multiarray_and_legacy_files_still_read(tmp_path):
+    """Writers publish one dim (size = stride = width, the label naming the fields); a file recorded with the
+    earlier per-field dims (offset in `stride`) still reads to the same values; a label that does not name the
+    fields, or a size that disagrees with it, is refused with the reason."""
+    layout = TransitionLayout(17, 6)
+    assert layout.dims() == [("seq,episode,step,obs:17,action:6,reward,next_obs:17,terminated,truncated", 46, 46)]
+    assert TransitionLayout.from_dims(layout.dims()) == layout == TransitionLayout.from_dims(layout.legacy_dims())
+    for bad, reason in [([("seq,episode,step,obs:17,action:6,reward,next_obs:17", 44, 44)], "does not name"),
+                        ([(layout.label, 46, 1)], "does not match"), ([("obs:x", 1, 1)], "name or name:length"),
+                        ([("seq", 1, 0), ("obs", 17, 3)], "neither one dimension")]:
+        with pytest.raises(ValueError, match=reason):
+            TransitionLayout.from_dims(bad)
+    values = np.random.default_rng(1).standard_normal((5, layout.width))
+    legacy = cdr.transition_cdr(layout, layout.legacy_dims())
+    rows = cdr.encode_transitions(legacy, values)
+    parsed = cdr.parse_transition_header(rows[0].tobytes())
+    assert parsed.layout == layout and parsed.header == legacy.header != cdr.transition_cdr(layout).header
+    np.testing.assert_array_equal(cdr.decode_transitions(parsed, rows), values)
+
+
 def test_cdr_string_matches_rclpy():
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
@@ -83,7 +103,7 @@ def test_cdr_rejects_malformed_messages():
     with pytest.raises(cdr.CdrError, match="bytes"):
         cdr.parse_transition_header(good[:-8])
     renamed = good.replace(b"reward", b"rewarf")
-    with pytest.raises(cdr.CdrError, match="labels"):
+    with pytest.raises(cdr.CdrError, match="does not name the fields"):
         cdr.parse_transition_header(renamed)
     rows = cdr.encode_transitions(c, np.zeros((3, layout.width)))
     rows[2, 12] ^= 0xFF  # inside the first label

@@ -1,10 +1,17 @@
 """The fixed layout of one transition as a flat float64 vector.
 
-The simulator publishes each step as one `std_msgs/Float64MultiArray` whose `layout.dim`
-entries label the fields (label = field name, size = field length, stride = offset of the
-field in `data`), so a recorder or learner never has to pair messages. Within one task the
-layout, and so the message's CDR byte size, is constant: readers can decode a whole block of
-messages with numpy. See docs/interfaces.md.
+The simulator publishes each step as one `std_msgs/Float64MultiArray`, a one-dimensional array as
+`MultiArrayLayout` defines it: one `dim` of size = stride = the vector's width, `data_offset` 0, and a
+label that names the fields in order with their lengths,
+
+    seq,episode,step,obs:17,action:6,reward,next_obs:17,terminated,truncated
+
+so a recorder or learner never has to pair messages. Within one task the layout, and so the message's
+CDR byte size, is constant: readers can decode a whole block of messages with numpy.
+
+Files recorded before this layout carry one `dim` per field with its offset in `stride` (which is not
+what `stride` means); readers still accept that form (`from_dims`), writers no longer produce it.
+See docs/interfaces.md.
 """
 
 from __future__ import annotations
@@ -44,20 +51,51 @@ class TransitionLayout:
     def width(self) -> int:
         return 2 * self.obs_dim + self.act_dim + 6
 
+    @property
+    def label(self) -> str:
+        """The fields in order, a vector field with its length: 'seq,episode,step,obs:17,action:6,...'."""
+        return ",".join(name if self.sizes[name] == 1 and name not in VECTOR_FIELDS else f"{name}:{self.sizes[name]}"
+                        for name in FIELD_ORDER)
+
     def dims(self) -> list[tuple[str, int, int]]:
-        """(label, size, offset) per field: what goes into `layout.dim`."""
+        """(label, size, stride) of `layout.dim`: one dimension of `width` values, the label naming the fields."""
+        return [(self.label, self.width, self.width)]
+
+    def legacy_dims(self) -> list[tuple[str, int, int]]:
+        """The per-field (label, size, offset) dims of files recorded before `dims()` (read, never written)."""
         offsets = self.offsets
         return [(name, self.sizes[name], offsets[name]) for name in FIELD_ORDER]
 
     @classmethod
     def from_dims(cls, dims: list[tuple[str, int, int]]) -> TransitionLayout:
-        """Rebuild the layout from received (label, size, offset) triples; raises ValueError."""
+        """Rebuild the layout from received (label, size, stride) triples, in either form; raises ValueError."""
+        dims = [tuple(d) for d in dims]
+        if len(dims) == 1:
+            label, size, stride = dims[0]
+            sizes = {}
+            for field in str(label).split(","):
+                name, _, length = field.partition(":")
+                try:
+                    sizes[name] = int(length) if length else 1
+                except ValueError:
+                    raise ValueError(f"transition layout label {label!r}: {field!r} is not name or name:length") \
+                        from None
+            if list(sizes) != list(FIELD_ORDER):
+                raise ValueError(f"transition layout label {label!r} does not name the fields {','.join(FIELD_ORDER)}")
+            if sizes["obs"] < 1 or sizes["action"] < 1:
+                raise ValueError(f"transition layout label {label!r}: obs and action need a length >= 1")
+            layout = cls(obs_dim=sizes["obs"], act_dim=sizes["action"])
+            if layout.dims() != dims:
+                raise ValueError(f"transition layout {dims} does not match {layout.dims()} (size and stride "
+                                 "are the width; scalar fields have length 1)")
+            return layout
         sizes = {label: size for label, size, _ in dims}
         if [label for label, _, _ in dims] != list(FIELD_ORDER):
-            raise ValueError(f"transition layout labels {[d[0] for d in dims]} != {list(FIELD_ORDER)}")
+            raise ValueError(f"transition layout labels {[d[0] for d in dims]}: neither one dimension labelled "
+                             f"'{cls(1, 1).label}'-like nor the fields {list(FIELD_ORDER)}")
         layout = cls(obs_dim=sizes["obs"], act_dim=sizes["action"])
-        if layout.dims() != [tuple(d) for d in dims]:
-            raise ValueError(f"transition layout sizes/offsets {dims} do not match {layout.dims()}")
+        if layout.legacy_dims() != dims:
+            raise ValueError(f"transition layout sizes/offsets {dims} do not match {layout.legacy_dims()}")
         return layout
 
     def pack(self, *, seq: int, episode: int, step: int, obs, action, reward: float, next_obs,

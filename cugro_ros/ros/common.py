@@ -67,7 +67,8 @@ CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durab
 
 
 def array_msg(values: np.ndarray | list[float], labels: list[tuple[str, int, int]] | None = None) -> Float64MultiArray:
-    """A Float64MultiArray; `labels` are (label, size, stride) triples for `layout.dim`."""
+    """A Float64MultiArray; `labels` are (label, size, stride) triples for `layout.dim` (as MultiArrayLayout
+    defines them: stride = the number of values a step in that dimension spans)."""
     msg = Float64MultiArray()
     if labels:
         msg.layout.dim = [MultiArrayDimension(label=lab, size=int(size), stride=int(stride))

@@ -74,10 +74,11 @@ class _HeaderBuilder:
         self._put(raw)
 
 
-def transition_cdr(layout: TransitionLayout) -> TransitionCdr:
-    """The CDR header (and its padding mask) of every transition message with this layout."""
+def transition_cdr(layout: TransitionLayout, dims: list[tuple[str, int, int]] | None = None) -> TransitionCdr:
+    """The CDR header (and its padding mask) of every transition message with this layout (`dims`: as
+    received, e.g. a file's legacy per-field form; default: `layout.dims()`, what writers produce)."""
     b = _HeaderBuilder()
-    dims = layout.dims()
+    dims = layout.dims() if dims is None else dims
     b.u32(len(dims))
     for label, size, stride in dims:
         b.string(label)
@@ -147,7 +148,7 @@ def parse_transition_header(buf: bytes, what: str = "transition message") -> Tra
         raise CdrError(f"{what} has layout.data_offset={data_offset}, transitions use 0")
     if n_data != layout.width:
         raise CdrError(f"{what} carries {n_data} values, its layout says {layout.width}")
-    cdr = transition_cdr(layout)
+    cdr = transition_cdr(layout, dims)
     if cur.pos != cdr.header_size or len(buf) != cdr.size:
         raise CdrError(f"{what} is {len(buf)} bytes, a transition with this layout is {cdr.size}")
     header = np.frombuffer(buf, np.uint8, cdr.header_size)

@@ -60,7 +60,7 @@ SEQUENCE_PARAMS = ("task_file", "family", "num_tasks", "sample_seed", "horizon")
 FAMILY_PARAMS = ("family", "num_tasks", "sample_seed")
 # Parameters whose change restarts the simulation of the current task.
 RESTART_PARAMS = (*SEQUENCE_PARAMS, "task_index", "seed")
-EPISODE_LABELS = [("episode", 1, 0), ("return", 1, 1), ("length", 1, 2)]
+EPISODE_LABELS = [("episode,return,length", 3, 3)]   # one dimension of 3 values, the label naming them
 HOUSEKEEPING_PERIOD_S = 0.02  # how often a pending task start checks its settle time / subscribers
 TASK_ACK_WAIT_S = 1.0  # at most this long after settling, wait for `task` readers to acknowledge the spec
 # Lockstep: an observation still unanswered this long after a new `observation` subscriber matched is
