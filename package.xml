@@ -52,6 +52,8 @@
        requirements.txt. minari has no rosdep key; h5py has python3-h5py. -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- test/test_launch_file.py runs the launch file under launch_testing; skipped where it is missing -->
+  <test_depend>launch_testing</test_depend>
   <!-- The other test and lint tools come from pip, pinned in requirements-dev.txt; rosdistro has no
        key for them: rosbags and mcap_ros2 (mcap-ros2-support, imported by test/test_mcap_dataset.py),
        ruff (test/test_lint.py), import-linter (test/test_layers.py). colcon-common-extensions, also

@@ -48,6 +48,7 @@ ROSDEP_KEYS: dict[str, str] = {
 # Imported only by the tests -> its rosdep key (declared as <test_depend>).
 TEST_ROSDEP_KEYS: dict[str, str] = {
     "pytest": "python3-pytest",
+    "launch_testing": "launch_testing",   # a ROS package of ros2/launch (jazzy distribution.yaml); apt path only
 }
 # Imported, but rosdistro has no rosdep key: module -> the pip distribution pinned for it.
 PIP_ONLY: dict[str, str] = {
