@@ -143,6 +143,12 @@ def test_table_hyperparameters_are_the_defaults():
 def test_bad_hyperparameters_are_named():
     with pytest.raises(ValueError, match="learning_rate"):
         make_config("sac", {"learning_rate": 1e-3})
+    # typed like every other config (core.profiles.build_dataclass): the key and what it must be
+    with pytest.raises(ValueError, match=r"'td3.hidden\[1\]' must be an integer, got 'x'"):
+        make_config("td3", {"hidden": [64, "x"]})
+    with pytest.raises(ValueError, match="'gac.critic_lr' must be a finite number"):
+        make_config("gac", {"critic_lr": float("nan")})
+    assert make_config("sac", {"hidden": [32, 32], "critic_lr": "3e-4"}).hidden == (32, 32)
     with pytest.raises(ValueError, match="unknown agent 'a2c'"):
         resolve_agent("a2c", "hopper_vel")
 

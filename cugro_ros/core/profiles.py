@@ -65,7 +65,8 @@ def _type_name(tp: Any) -> str:
 
 
 def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
-    """`value` checked against the annotation `tp` (int, float, str, bool, list, dict, X | None, dataclass)."""
+    """`value` checked against the annotation `tp` (int, float, str, bool, list, tuple, dict, X | None,
+    dataclass)."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         options = typing.get_args(tp)
@@ -79,6 +80,14 @@ def _coerce(tp: Any, value: Any, source: str, key: str) -> Any:
         if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
             raise ConfigError(f"{source}: '{key}' must be a mapping with string keys, got {value!r}")
         return dict(value)
+    if origin is tuple:   # tuple[X, ...] (any length) or tuple[X, Y] (fixed); YAML and JSON give a list
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{source}: '{key}' must be a list, got {type(value).__name__}")
+        items = [args[0]] * len(value) if len(args) == 2 and args[1] is Ellipsis else list(args)
+        if len(items) != len(value):
+            raise ConfigError(f"{source}: '{key}' must have {len(items)} values, got {len(value)}")
+        return tuple(_coerce(t, v, source, f"{key}[{i}]") for i, (t, v) in enumerate(zip(items, value, strict=True)))
     if origin is list:
         (item,) = typing.get_args(tp)
         if not isinstance(value, list):

@@ -5,7 +5,7 @@ actions; AC, TRPO, PPO with a Gaussian actor); and the pump-turbine PID and hyst
 
 from __future__ import annotations
 
-from dataclasses import asdict, fields
+from dataclasses import asdict
 from typing import Any
 
 from cugro_ros.core.agents.ac import AC, ACConfig
@@ -19,6 +19,7 @@ from cugro_ros.core.agents.sac import SAC, SACConfig
 from cugro_ros.core.agents.td3 import TD3, TD3Config
 from cugro_ros.core.agents.td_control import SARSA, QLearning, QLearningConfig, SARSAConfig
 from cugro_ros.core.agents.trpo import TRPO, TRPOConfig
+from cugro_ros.core.profiles import ConfigError, build_dataclass
 
 AGENTS: dict[str, tuple[type, type]] = {"sac": (SAC, SACConfig), "td3": (TD3, TD3Config),
                                         "gac": (GAC, GACConfig),
@@ -51,17 +52,14 @@ def resolve_agent(kind: str, family: str) -> str:
 
 
 def make_config(kind: str, overrides: dict[str, Any] | None = None, where: str = "agent config"):
-    """The agent's hyperparameter dataclass with `overrides` applied (unknown keys raise ValueError)."""
-    config_cls = AGENTS[kind][1]
-    overrides = dict(overrides or {})
-    known = {f.name for f in fields(config_cls)}
-    unknown = sorted(set(overrides) - known)
-    if unknown:
-        raise ValueError(f"{where}: unknown {kind} hyperparameter(s) {unknown}; known: {sorted(known)}")
+    """The agent's hyperparameter dataclass with `overrides` applied, built and type-checked as every config
+    is (`core.profiles.build_dataclass`); a ConfigError (a ValueError) names `where` and the key."""
     try:
-        return config_cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: bad {kind} hyperparameters {overrides}: {exc}") from exc
+        return build_dataclass(AGENTS[kind][1], dict(overrides or {}), where, kind)
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace(" unknown key ", f" unknown {kind} hyperparameter ", 1)) from None
+    except (TypeError, ValueError) as exc:   # the dataclass's own checks (__post_init__)
+        raise ConfigError(f"{where}: bad {kind} hyperparameters {overrides}: {exc}") from None
 
 
 def make_agent(kind: str, obs_dim: int, act_dim: int, action_low, action_high, config=None, seed: int = 0):
