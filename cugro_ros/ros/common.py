@@ -13,13 +13,13 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Collection, Mapping
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import rclpy
 import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -28,10 +28,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
+from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.tasks import TaskSpec
 from cugro_ros.core.transition import TransitionLayout
 
 # Topic names (relative).
+P = TypeVar("P")   # a node's parameter dataclass
+
 TASK_TOPIC = "task"                # std_msgs/String, JSON TaskSpec, latched
 OBS_TOPIC = "observation"          # std_msgs/Float64MultiArray, one per step
 ACTION_TOPIC = "action"            # std_msgs/Float64MultiArray commands (ros2_control convention)
@@ -155,6 +158,60 @@ def declare_parameters(node: Node, defaults: Any, docs: Mapping[str, str],
         else:
             values[name] = node.declare_parameter(name, default, desc).value
     return values
+
+
+class NodeParameters(Generic[P]):
+    """A node's parameters, one way: the fields of one dataclass declared as ROS parameters (descriptions,
+    ranges, read-only, constraints: `declare_parameters`), their current `values` as that dataclass, and a
+    set request handled in the two phases rclpy gives:
+
+    - on set: the changed fields of the request (arrays as tuples) replace those of `values`, and
+      `check(new, changes)` judges the whole request. It raises ConfigError (or TypeError) to refuse, the
+      reason naming the parameter, and nothing changes; otherwise it returns what the node derives from
+      the values (a resolved config, a task sequence, a loaded checkpoint), staged with them.
+    - after set: `values` becomes the staged ones and `apply(old, new, derived, names)` acts on them.
+
+    The node checks its start-up values itself (its own error then stops the start) and calls `watch`
+    once it is ready for set requests."""
+
+    def __init__(self, node: Node, defaults: P, docs: Mapping[str, str],
+                 ranges: Mapping[str, tuple[int, int] | tuple[float, float]] | None = None,
+                 read_only: Collection[str] = (), constraints: Mapping[str, str] | None = None):
+        self.values: P = type(defaults)(**declare_parameters(node, defaults, docs, ranges, read_only, constraints))
+        self._node = node
+        self._tuples = {f.name for f in dataclasses.fields(defaults) if isinstance(getattr(defaults, f.name), tuple)}
+        self._names = {f.name for f in dataclasses.fields(defaults)}
+        self._staged: tuple[P, Any] | None = None
+        self._check: Callable[[P, dict[str, Any]], Any] | None = None
+        self._apply: Callable[[P, P, Any, set[str]], None] | None = None
+
+    def watch(self, check: Callable[[P, dict[str, Any]], Any] | None = None,
+              apply: Callable[[P, P, Any, set[str]], None] | None = None) -> None:
+        self._check, self._apply = check, apply
+        self._node.add_on_set_parameters_callback(self._on_set)
+        self._node.add_post_set_parameters_callback(self._after_set)
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        self._staged = None   # (a request another callback of the node refused leaves nothing behind)
+        changes = {p.name: tuple(p.value or ()) if p.name in self._tuples else p.value
+                   for p in params if p.name in self._names}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            new = dataclasses.replace(self.values, **changes)
+            derived = self._check(new, changes) if self._check is not None else None
+        except (ConfigError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._staged = (new, derived)
+        return SetParametersResult(successful=True)
+
+    def _after_set(self, params: list[Parameter]) -> None:
+        if self._staged is None:
+            return
+        (new, derived), self._staged = self._staged, None
+        old, self.values = self.values, new
+        if self._apply is not None:
+            self._apply(old, new, derived, {p.name for p in params})
 
 
 def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type[Exception], ...],

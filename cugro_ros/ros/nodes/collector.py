@@ -33,10 +33,8 @@ from typing import Any
 import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -84,7 +82,6 @@ class CollectorParams:
     log_period_s: float = 10.0
 
 
-FIELDS = tuple(f.name for f in dataclasses.fields(CollectorParams))
 
 
 def resolve_config(p: CollectorParams) -> CollectConfig:
@@ -133,13 +130,12 @@ class CollectorNode(Node):
     def __init__(self, **node_kwargs: Any):
         super().__init__("collector", **node_kwargs)
         try:
-            self._params = self._declare_parameters()
+            self._node_params = self._declare_parameters()
             self._config = resolve_config(self._params)  # ConfigError on bad start-up parameters
         except Exception:
             self.destroy_node()
             raise
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._node_params.watch(check=lambda new, changes: resolve_config(new), apply=self._after_set_parameters)
         torch.set_num_threads(1)
 
         self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
@@ -176,7 +172,11 @@ class CollectorNode(Node):
     # ---------------------------------------------------------------------------------------
     # Parameters
 
-    def _declare_parameters(self) -> CollectorParams:
+    @property
+    def _params(self) -> CollectorParams:
+        return self._node_params.values
+
+    def _declare_parameters(self) -> common.NodeParameters[CollectorParams]:
         later = " (applies from the next task)"
         docs = {
             "profile": "collection profile: a name (config/collect_<name>.yaml: test, demo, cpu, paper) or a YAML "
@@ -199,23 +199,15 @@ class CollectorNode(Node):
         }
         ranges = {"steps_per_task": (0, 10**9), "warmup_steps": (-1, 10**9), "seed": (0, 2**31 - 1),
                   "max_tasks": (0, 10**6), "diagnostics_period_s": (0.01, 3600.0), "log_period_s": (0.1, 3600.0)}
-        return CollectorParams(**common.declare_parameters(
+        return common.NodeParameters(
             self, CollectorParams(), docs, ranges, read_only=("next_task_service", "diagnostics_period_s"),
-            constraints={"agent": "'' | auto | " + " | ".join(AGENTS)}))
+            constraints={"agent": "'' | auto | " + " | ".join(AGENTS)})
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in FIELDS}
-        try:
-            new = dataclasses.replace(self._params, **changes)
-            config = resolve_config(new)
-        except (ConfigError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._params, self._config = new, config
-        return SetParametersResult(successful=True)
-
-    def _after_set_parameters(self, params: list[Parameter]) -> None:
-        """What a finished collection does with `exit_when_done` / `request_next_task` set after it ended."""
-        names = {p.name for p in params} & {"exit_when_done", "request_next_task"}
+    def _after_set_parameters(self, old: CollectorParams, new: CollectorParams, config: Any, names: set[str]) -> None:
+        """The resolved config in effect; what a finished collection does with `exit_when_done` /
+        `request_next_task` set after it ended."""
+        self._config = config
+        names &= {"exit_when_done", "request_next_task"}
         if not names or self.state != self.DONE:
             return                      # (also QoS-override declarations) read when the current task is reported
         if "exit_when_done" in names and self._params.exit_when_done and self._collection_over:

@@ -45,9 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64MultiArray, String
@@ -98,7 +96,6 @@ class LearnerParams:
         return Path(self.stream_dir).expanduser().absolute() if self.stream_dir else self.run_dir / "streams"
 
 
-FIELDS = tuple(f.name for f in dataclasses.fields(LearnerParams))
 READ_ONLY = ("mode", "stream_queue_depth", "progress_period_s", "diagnostics_period_s")
 # Changing one of these while a task is being learned is refused.
 LEARNING_PARAMS = ("method", "config", "config_overrides", "checkpoint_dir", "sequence_length")
@@ -171,14 +168,12 @@ class LearnerNode(Node):
     def __init__(self, **node_kwargs: Any):
         super().__init__("learner", **node_kwargs)
         try:
-            self._params = self._declare_parameters()
+            self._node_params = self._declare_parameters()
             self._setup = check_params(self._params)
         except Exception:
             self.destroy_node()
             raise
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
-        self._staged: tuple[LearnerParams, dict[str, Any]] | None = None
+        self._node_params.watch(check=self._check_request, apply=self._after_set_parameters)
         self._last_announcement: String | None = None
         self._last_task_msg: bytes | None = None     # stream mode: the newest task message, raw
         self._resume_task: bytes | None = None       # ... to start the file of a stream that resumes after idling
@@ -230,7 +225,11 @@ class LearnerNode(Node):
     # ---------------------------------------------------------------------------------------
     # Parameters
 
-    def _declare_parameters(self) -> LearnerParams:
+    @property
+    def _params(self) -> LearnerParams:
+        return self._node_params.values
+
+    def _declare_parameters(self) -> common.NodeParameters[LearnerParams]:
         d = LearnerParams()
         docs = {
             "method": "cugro (the paper; mu(a | s, k) where the profile says so), cugro_paper (mu(a | s) always), "
@@ -254,33 +253,18 @@ class LearnerNode(Node):
         ranges = {"sequence_length": (0, 10**6), "stream_queue_depth": (1, 10**6),
                   "stream_idle_timeout_s": (0.01, 3600.0), "progress_period_s": (0.01, 60.0),
                   "diagnostics_period_s": (0.01, 3600.0)}
-        values = common.declare_parameters(self, d, docs, ranges, read_only=READ_ONLY,
-                                           constraints={"mode": " | ".join(MODES)})
-        return LearnerParams(**values)
+        return common.NodeParameters(self, d, docs, ranges, read_only=READ_ONLY,
+                                     constraints={"mode": " | ".join(MODES)})
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        changes = {p.name: (tuple(p.value or ()) if isinstance(getattr(LearnerParams, p.name, None), tuple)
-                            else p.value) for p in params if p.name in FIELDS}
-        if not changes:
-            return SetParametersResult(successful=True)
-        if self.job is not None and set(changes) & set(LEARNING_PARAMS):
-            return SetParametersResult(successful=False, reason=(
-                f"a task is being learned: {sorted(set(changes) & set(LEARNING_PARAMS))} cannot change now "
-                "(call ~/cancel first or wait)"))
-        try:
-            new = dataclasses.replace(self._params, **changes)
-            setup = check_params(new)
-        except (ConfigError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._staged = (new, setup)
-        return SetParametersResult(successful=True)
+    def _check_request(self, new: LearnerParams, changes: dict[str, Any]) -> dict[str, Any]:
+        busy = sorted(set(changes) & set(LEARNING_PARAMS))
+        if self.job is not None and busy:
+            raise ConfigError(f"a task is being learned: {busy} cannot change now (call ~/cancel first or wait)")
+        return check_params(new)
 
-    def _after_set_parameters(self, params: list[Parameter]) -> None:
-        if self._staged is None:
-            return
-        old = self._params
-        self._params, self._setup = self._staged
-        self._staged = None
+    def _after_set_parameters(self, old: LearnerParams, new: LearnerParams, setup: dict[str, Any],
+                              _names: set[str]) -> None:
+        self._setup = setup
         if self._params.run_dir != old.run_dir:
             self._load_ledger()
             self._announce_latest()

@@ -42,7 +42,6 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -77,7 +76,6 @@ class PolicyParams:
     diagnostics_period_s: float = 1.0
 
 
-FIELDS = tuple(f.name for f in dataclasses.fields(PolicyParams))
 READ_ONLY = ("torch_threads", "publish_decision_time", "diagnostics_period_s")
 
 
@@ -136,7 +134,7 @@ class PolicyNode(Node):
     def __init__(self, **node_kwargs: Any):
         super().__init__("policy", **node_kwargs)
         try:
-            self._params = self._declare_parameters()
+            self._node_params = self._declare_parameters()
             check_params(self._params)
             if "torch" not in sys.modules:
                 # One OpenMP thread unless told otherwise: without OMP_NUM_THREADS a decision took 15-45%
@@ -152,9 +150,7 @@ class PolicyNode(Node):
         except Exception:
             self.destroy_node()
             raise
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
-        self._staged: tuple[PolicyParams, Served | None] | None = None
+        self._node_params.watch(check=self._check_request, apply=self._after_set_parameters)
         self._last_announcement: String | None = None
         self._reporting_checkpoint = False
 
@@ -209,7 +205,11 @@ class PolicyNode(Node):
     # ---------------------------------------------------------------------------------------
     # Parameters
 
-    def _declare_parameters(self) -> PolicyParams:
+    @property
+    def _params(self) -> PolicyParams:
+        return self._node_params.values
+
+    def _declare_parameters(self) -> common.NodeParameters[PolicyParams]:
         d = PolicyParams()
         docs = {
             "checkpoint": "checkpoint to serve: a task_NN/ directory or a run directory (its newest); setting it "
@@ -229,39 +229,28 @@ class PolicyNode(Node):
         }
         ranges = {"task_index": (-1, 10**6), "seed": (0, 2**31 - 1), "acting_steps": (0, 10**4),
                   "num_candidates": (0, 10**5), "torch_threads": (0, 256), "diagnostics_period_s": (0.01, 3600.0)}
-        values = common.declare_parameters(self, d, docs, ranges, read_only=READ_ONLY)
-        return PolicyParams(**values)
+        return common.NodeParameters(self, d, docs, ranges, read_only=READ_ONLY)
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate a set request as a whole; a new `checkpoint` is loaded here, so a damaged one is refused
-        at set time (the executor waits for the load) and the parameter never names one not in service."""
-        changes = {p.name: (tuple(p.value or ()) if p.name == "checkpoint_roots" else p.value)
-                   for p in params if p.name in FIELDS}
-        if not changes:
-            return SetParametersResult(successful=True)
+    def _check_request(self, new: PolicyParams, changes: dict[str, Any]) -> Served | None:
+        """A set request as a whole; a new `checkpoint` is loaded here, so a damaged one is refused at set
+        time (the executor waits for the load) and the parameter never names one not in service."""
         if self._reporting_checkpoint:       # the node itself records the checkpoint now in service
-            return SetParametersResult(successful=True)
-        try:
-            new = dataclasses.replace(self._params, **changes)
-            check_params(new)
-            served = None
-            if "checkpoint" in changes and new.checkpoint:
-                served = self._load_checked(new.checkpoint, "parameter", new)
-            current = served or self.served
-            tasks = current.tasks if current is not None else None
-            if "task_index" in changes and tasks is not None and new.task_index >= len(tasks):
-                raise ConfigError(f"task_index {new.task_index} is not learned by the checkpoint in service "
-                                  f"(it knows tasks 0..{len(tasks) - 1})")
-        except (ConfigError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._staged = (new, served)
-        return SetParametersResult(successful=True)
+            return None
+        check_params(new)
+        served = None
+        if "checkpoint" in changes and new.checkpoint:
+            served = self._load_checked(new.checkpoint, "parameter", new)
+        current = served or self.served
+        tasks = current.tasks if current is not None else None
+        if "task_index" in changes and tasks is not None and new.task_index >= len(tasks):
+            raise ConfigError(f"task_index {new.task_index} is not learned by the checkpoint in service "
+                              f"(it knows tasks 0..{len(tasks) - 1})")
+        return served
 
-    def _after_set_parameters(self, params: list[Parameter]) -> None:
-        if self._staged is None:
+    def _after_set_parameters(self, old: PolicyParams, new: PolicyParams, served: Served | None,
+                              _names: set[str]) -> None:
+        if self._reporting_checkpoint:
             return
-        (new, served), self._staged = self._staged, None
-        old, self._params = self._params, new
         if served is not None:
             self._queued = None                 # an operator's choice outranks an older queued announcement
             self._serve(served)
@@ -375,11 +364,10 @@ class PolicyNode(Node):
         # `checkpoint` tells what is in service, whoever chose it (parameter or announcement).
         if self._params.checkpoint != str(served.path):
             self._reporting_checkpoint = True
-            try:
+            try:   # the post-set callback records it in `_params`
                 self.set_parameters([Parameter("checkpoint", Parameter.Type.STRING, str(served.path))])
             finally:
                 self._reporting_checkpoint = False
-            self._params = dataclasses.replace(self._params, checkpoint=str(served.path))
 
     def _switched(self, served: Served) -> None:
         self.counts["switches"] += 1

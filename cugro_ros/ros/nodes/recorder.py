@@ -37,10 +37,9 @@ from collections import deque
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.executors import Executor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
@@ -62,6 +61,7 @@ WRITER_MAX_BATCH = 20000  # and takes at most this many per step
 # reset) must both reach the file logic.
 TASK_QOS = common.ANNOUNCEMENT_QOS
 GIL_SWITCH_INTERVAL_S = 0.001  # the executor thread waits at most this long for the writer to yield
+ANNOUNCE_ACK_TIMEOUT_S = 2.0   # at exit: how long the last announcement waits for its subscribers' acknowledgements
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +84,6 @@ class RecorderParams:
     diagnostics_period_s: float = 1.0
 
 
-FIELDS = [f.name for f in dataclasses.fields(RecorderParams)]
 READ_ONLY = {"queue_depth", "task_topic", "transition_topic", "returns_topic", "dataset_topic",
              "diagnostics_period_s", "max_pending"}
 
@@ -133,7 +132,7 @@ def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
 class RecorderNode(Node):
     def __init__(self, **node_kwargs: Any):
         super().__init__("recorder", **node_kwargs)
-        self._params = self._declare_parameters()
+        self._node_params = self._declare_parameters()
         p = self._params
         self._topics = {name: self.resolve_topic_name(getattr(p, name))
                         for name in ("task_topic", "transition_topic", "returns_topic", "dataset_topic")}
@@ -153,7 +152,7 @@ class RecorderNode(Node):
         self.create_subscription(String, p.task_topic, self._on_task, TASK_QOS, raw=True,
                                  qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_subscription(String, p.returns_topic, self._on_returns, common.LATCHED_QOS)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._node_params.watch(check=lambda new, changes: check_params(new), apply=self._after_set_parameters)
         self._last_diag = (time.monotonic(), 0, 0)
         common.wall_timer(self, p.diagnostics_period_s, self._publish_diagnostics)
         self._writer = threading.Thread(target=self._writer_loop, name="recorder-writer", daemon=True)
@@ -165,7 +164,11 @@ class RecorderNode(Node):
     # ---------------------------------------------------------------------------------------
     # Parameters
 
-    def _declare_parameters(self) -> RecorderParams:
+    @property
+    def _params(self) -> RecorderParams:
+        return self._node_params.values
+
+    def _declare_parameters(self) -> common.NodeParameters[RecorderParams]:
         d = RecorderParams()
         docs = {
             "output_dir": "directory for the dataset files; created if missing, must be writable",
@@ -189,25 +192,13 @@ class RecorderNode(Node):
         ranges = {"chunk_transitions": (1, 10**7), "queue_depth": (1, 10**6), "max_pending": (0, 10**8),
                   "flush_period_s": (0.01, 3600.0), "drain_timeout_s": (0.0, 3600.0),
                   "diagnostics_period_s": (0.01, 3600.0)}
-        values = common.declare_parameters(self, d, docs, ranges, read_only=READ_ONLY,
+        parameters = common.NodeParameters(self, d, docs, ranges, read_only=READ_ONLY,
                                            constraints={"compression": " | ".join(COMPRESSIONS)})
-        params = RecorderParams(**values)
-        check_params(params)
-        return params
+        check_params(parameters.values)
+        return parameters
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in FIELDS}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            new = dataclasses.replace(self._params, **changes)
-            check_params(new)
-        except (ConfigError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._params = new
-        # Read by the writer thread when it opens the next file.
-        self.recording.config = self._recording_config(new)
-        return SetParametersResult(successful=True)
+    def _after_set_parameters(self, old: RecorderParams, new: RecorderParams, _derived: None, _names: set[str]) -> None:
+        self.recording.config = self._recording_config(new)   # read by the writer thread when it opens the next file
 
     def _recording_config(self, p: RecorderParams) -> RecordingConfig:
         # Absolute, so that the announced paths mean the same file to every reader, whatever its working
@@ -362,6 +353,14 @@ class RecorderNode(Node):
         self._writer.join(timeout_s)
         if self._writer.is_alive():
             self.get_logger().error(f"the writer thread did not finish within {timeout_s} s")
+        # A file finished on the way out is announced just before the process ends: wait (briefly) until every
+        # matched subscriber has acknowledged the announcement, or it can die with the process undelivered.
+        try:
+            if not self._dataset_pub.wait_for_all_acked(Duration(seconds=ANNOUNCE_ACK_TIMEOUT_S)):
+                self.get_logger().warning(f"the last announcement on {self._topics['dataset_topic']} was not "
+                                          f"acknowledged within {ANNOUNCE_ACK_TIMEOUT_S} s by every subscriber")
+        except Exception as exc:  # the context may already be shut down at exit
+            self.get_logger().debug(f"no acknowledgement wait: {exc}")
 
     def destroy_node(self) -> None:
         self.finish()

@@ -89,7 +89,6 @@ class SimulatorConfig:
     diagnostics_period_s: float = 1.0
 
 
-FIELDS = tuple(f.name for f in dataclasses.fields(SimulatorConfig))
 
 
 def config_search_dirs() -> list[str]:
@@ -150,13 +149,12 @@ class SimulatorNode(Node):
     def __init__(self, **node_kwargs: Any):
         super().__init__("simulator", **node_kwargs)
         try:
-            self._cfg, self._tasks = self._declare_parameters()
+            self._node_params, self._tasks = self._declare_parameters()
         except Exception:
             self.destroy_node()
             raise
-        self._staged: tuple[SimulatorConfig, list[TaskSpec]] | None = None
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self.add_on_set_parameters_callback(self._refuse_sim_time)
+        self._node_params.watch(check=self._check_request, apply=self._after_set_parameters)
 
         self._task_pub = self.create_publisher(String, common.TASK_TOPIC, common.LATCHED_QOS)
         self._obs_pub = self.create_publisher(
@@ -201,7 +199,11 @@ class SimulatorNode(Node):
     # ---------------------------------------------------------------------------------------
     # Parameters
 
-    def _declare_parameters(self) -> tuple[SimulatorConfig, list[TaskSpec]]:
+    @property
+    def _cfg(self) -> SimulatorConfig:
+        return self._node_params.values
+
+    def _declare_parameters(self) -> tuple[common.NodeParameters[SimulatorConfig], list[TaskSpec]]:
         docs = {
             "mode": "lockstep: one env step per received action; realtime: a timer steps at rate_hz, holding the "
                     "last action",
@@ -227,44 +229,38 @@ class SimulatorNode(Node):
                   "horizon": (0, 10**9), "task_index": (0, 10**6), "seed": (0, 2**31 - 1),
                   "switch_settle_s": (0.0, 10.0), "diagnostics_period_s": (0.01, 3600.0)}
         constraints = {"mode": "lockstep | realtime", "family": " | ".join(sorted(FAMILIES))}
-        values = common.declare_parameters(self, SimulatorConfig(), docs, ranges, read_only=("diagnostics_period_s",),
+        parameters = common.NodeParameters(self, SimulatorConfig(), docs, ranges, read_only=("diagnostics_period_s",),
                                            constraints=constraints)
         if self.get_parameter("use_sim_time").value:
             raise ConfigError("use_sim_time must be false for the simulator: it is the node that publishes /clock")
-        cfg = SimulatorConfig(**values)
-        tasks = build_sequence(cfg)
-        check_config(cfg, tasks)
-        return cfg, tasks
+        tasks = build_sequence(parameters.values)
+        check_config(parameters.values, tasks)
+        return parameters, tasks
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate a set request as a whole; the reason of a refusal names the parameter."""
-        changes = {p.name: p.value for p in params if p.name in FIELDS}
-        try:
-            if any(p.name == "use_sim_time" and p.value for p in params):
-                raise ConfigError("use_sim_time must stay false for the simulator: it publishes /clock")
-            cfg = dataclasses.replace(self._cfg, **changes)
-            tasks = build_sequence(cfg) if any(k in SEQUENCE_PARAMS for k in changes) else self._tasks
-            unused = [k for k in FAMILY_PARAMS if k in changes and changes[k] != getattr(self._cfg, k)]
-            if cfg.task_file and unused:   # valid (checked above), but not what is in effect
-                raise ConfigError(f"{', '.join(unused)} has no effect while task_file is set ('{cfg.task_file}'); "
-                                  "set task_file to '' first (or in the same request)")
-            check_config(cfg, tasks)
-        except (ConfigError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._staged = (cfg, tasks)
+    def _refuse_sim_time(self, params: list[Parameter]) -> SetParametersResult:
+        if any(p.name == "use_sim_time" and p.value for p in params):
+            return SetParametersResult(successful=False,
+                                       reason="use_sim_time must stay false for the simulator: it publishes /clock")
         return SetParametersResult(successful=True)
 
-    def _after_set_parameters(self, params: list[Parameter]) -> None:
-        names = {p.name for p in params}
-        if self._staged is None or not names & set(FIELDS):
-            return
-        old, (self._cfg, self._tasks) = self._cfg, self._staged
-        self._staged = None
+    def _check_request(self, cfg: SimulatorConfig, changes: dict[str, Any]) -> list[TaskSpec]:
+        """A set request as a whole; the task sequence it gives. The reason of a refusal names the parameter."""
+        tasks = build_sequence(cfg) if any(k in SEQUENCE_PARAMS for k in changes) else self._tasks
+        unused = [k for k in FAMILY_PARAMS if k in changes and changes[k] != getattr(self._cfg, k)]
+        if cfg.task_file and unused:   # valid (checked above), but not what is in effect
+            raise ConfigError(f"{', '.join(unused)} has no effect while task_file is set ('{cfg.task_file}'); "
+                              "set task_file to '' first (or in the same request)")
+        check_config(cfg, tasks)
+        return tasks
+
+    def _after_set_parameters(self, old: SimulatorConfig, new: SimulatorConfig, tasks: list[TaskSpec],
+                              names: set[str]) -> None:
+        self._tasks = tasks
         if names & set(RESTART_PARAMS):
             self._begin_task(settle=True)
         elif self._sim is not None:
-            self._sim.clip_actions = self._cfg.clip_actions
-        if (old.mode, old.rate_hz) != (self._cfg.mode, self._cfg.rate_hz):
+            self._sim.clip_actions = new.clip_actions
+        if (old.mode, old.rate_hz) != (new.mode, new.rate_hz):
             self._configure_mode(previous=old.mode)
 
     # ---------------------------------------------------------------------------------------
