@@ -48,10 +48,11 @@ import torch  # noqa: E402
 from cugro_ros.core.cugro.config import PrecisionConfig, load_config  # noqa: E402
 from cugro_ros.core.cugro.datasets import find_task_datasets  # noqa: E402
 from cugro_ros.core.cugro.learner import PHASES  # noqa: E402
-from cugro_ros.core.cugro.loops import ProgressLog, peak_memory_mb  # noqa: E402
+from cugro_ros.core.cugro.loops import peak_memory_mb  # noqa: E402
 from cugro_ros.core.cugro.rollouts import scripted_dataset  # noqa: E402
 from cugro_ros.core.diffusion.models import BehaviorModel  # noqa: E402
 from cugro_ros.core.precision import compute_precision, native_bf16, resolve_precision  # noqa: E402
+from cugro_ros.core.progress import ProgressLog  # noqa: E402
 from cugro_ros.core.tasks import reference_tasks  # noqa: E402
 from cugro_ros.runs.trainer import ContinualTrainer  # noqa: E402
 

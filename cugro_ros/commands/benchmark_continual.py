@@ -53,12 +53,12 @@ def run(args: argparse.Namespace) -> int:
     from cugro_ros.core.cugro.checkpoint import CheckpointError
     from cugro_ros.core.cugro.config import ConfigError
     from cugro_ros.core.cugro.learner import LearnerError
-    from cugro_ros.core.cugro.loops import ProgressLog
     from cugro_ros.core.cugro.methods import parse_methods
     from cugro_ros.core.data import DatasetError
     from cugro_ros.core.evaluation.aggregate import format_aggregate_table, update_summary
     from cugro_ros.core.evaluation.report import format_table
     from cugro_ros.core.metrics import MetricsError
+    from cugro_ros.core.progress import ProgressLog
     from cugro_ros.core.tasks import TaskSpecError
     from cugro_ros.runs.benchmark import run_benchmark, run_seeds
 

@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace, config, method, datasets, ctx) -> int:
-    from cugro_ros.core.cugro.loops import ProgressLog
+    from cugro_ros.core.progress import ProgressLog
     from cugro_ros.runs.trainer import ContinualTrainer
 
     log = ProgressLog(enabled=not args.quiet)

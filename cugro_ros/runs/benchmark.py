@@ -26,11 +26,11 @@ from typing import Any
 
 from cugro_ros.core.cugro.config import CuGROConfig
 from cugro_ros.core.cugro.datasets import find_task_datasets
-from cugro_ros.core.cugro.loops import ProgressLog
 from cugro_ros.core.cugro.methods import Method
 from cugro_ros.core.data import DatasetError
 from cugro_ros.core.evaluation.aggregate import aggregate, format_aggregate_table, plot_aggregate
 from cugro_ros.core.evaluation.report import format_table, plot_results, results_document, write_json
+from cugro_ros.core.progress import ProgressLog
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
 from cugro_ros.runs.method_evaluation import MethodEvaluator, dataset_summary
 from cugro_ros.runs.trainer import ContinualTrainer

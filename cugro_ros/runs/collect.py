@@ -14,7 +14,6 @@ profiles `config/collect_<name>.yaml` (see docs/collection.md).
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import os
 import sys
@@ -23,7 +22,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +31,7 @@ from cugro_ros.core.agents import config_dict as agent_config_dict
 from cugro_ros.core.data import Dataset, DatasetError
 from cugro_ros.core.data.mcap_io import dataset_file_name, dataset_info, read_dataset, write_dataset
 from cugro_ros.core.profiles import ConfigError, build_dataclass, find_profile
+from cugro_ros.core.progress import ProgressLog
 from cugro_ros.core.simulation import TaskSimulator
 from cugro_ros.core.tasks import TaskSpec
 
@@ -267,78 +267,35 @@ def finish_dataset(spec: TaskSpec, loop: AgentLoop, config: CollectConfig, seed:
 # Progress
 
 
-def _duration(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return "?"
-    seconds = int(seconds)
-    return f"{seconds // 3600}h{seconds // 60 % 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
+PROGRESS_PERIOD_S = 10.0   # seconds between progress lines when not on a terminal
 
 
-class Progress:
-    """A tqdm bar on a terminal, otherwise a log line every `every_s` seconds: steps/s, episode return, ETA.
-
-    The rate is measured over the last interval, so the ETA follows the slower update phase
-    rather than the fast warm-up.
-    """
-
-    def __init__(self, total: int, label: str, stream: TextIO | None = None, every_s: float = 10.0,
-                 bar: bool | None = None, sink: Callable[[str], None] | None = None):
-        self.total, self.label, self.every_s = total, label, every_s
-        self.stream = stream or sys.stderr
-        self.sink = sink or (lambda line: print(line, file=self.stream, flush=True))
-        use_bar = (self.stream.isatty() and sink is None) if bar is None else bar
-        self.bar = None
-        if use_bar:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc=label, unit="step", file=self.stream, dynamic_ncols=True)
-        self.started = self.last_time = time.perf_counter()
-        self.last_steps = 0
-
-    def update(self, loop: AgentLoop) -> None:
-        now = time.perf_counter()
-        steps = loop.steps
-        if self.bar is not None:
-            self.bar.update(steps - self.bar.n)
-        if now - self.last_time < (1.0 if self.bar is not None else self.every_s) and steps < self.total:
-            return
-        rate = (steps - self.last_steps) / max(now - self.last_time, 1e-9)
-        self.last_time, self.last_steps = now, steps
-        s = loop.stats
-        if self.bar is not None:
-            self.bar.set_postfix(ep_return=f"{s.last_episode_return:.1f}", updates=s.updates, refresh=False)
-            return
-        eta = (self.total - steps) / rate if rate > 0 else float("inf")
-        self.sink(f"[{self.label}] {steps}/{self.total} steps ({100.0 * steps / self.total:.0f}%), {rate:.0f} "
-                  f"steps/s, {s.updates} updates, last episode return {s.last_episode_return:.1f}, "
-                  f"ETA {_duration(eta)}")
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+def report_step(bar, loop: AgentLoop) -> None:
+    """A `ProgressLog` bar at the loop's step count, with its last episode return and update count."""
+    stats = loop.stats
+    bar.set_postfix(ep_return=round(stats.last_episode_return, 1), updates=stats.updates, refresh=False)
+    bar.update(loop.steps - bar.n)
 
 
 # --------------------------------------------------------------------------------------------
 # In-process collection
 
 
-def collect_task(spec: TaskSpec, config: CollectConfig, seed: int, progress: bool | Progress = False) -> Dataset:
+def collect_task(spec: TaskSpec, config: CollectConfig, seed: int, progress: ProgressLog | None = None) -> Dataset:
     """Train an agent from scratch for `config.steps` steps on `spec`; its whole stream is the dataset.
 
-    The env is seeded with `seed`, the agent with `task_seed(seed, spec.index)`.
+    The env is seeded with `seed`, the agent with `task_seed(seed, spec.index)`; `progress` shows the steps.
     """
     started = time.perf_counter()
     sim = TaskSimulator(spec, seed=seed)
     loop = build_loop(spec, config, task_seed(seed, spec.index), sim.layout.obs_dim, sim.layout.act_dim,
                       sim.action_low, sim.action_high)
-    bar = progress if isinstance(progress, Progress) else None
-    if progress is True:
-        bar = Progress(config.steps, spec.describe())
+    bar = progress.bar(config.steps, spec.describe(), unit="steps") if progress is not None else None
     try:
         for _ in range(config.steps):
             loop.observe(sim.step(loop.act(sim.obs)))
             if bar is not None:
-                bar.update(loop)
+                report_step(bar, loop)
     finally:
         sim.close()
         if bar is not None:
@@ -388,8 +345,8 @@ def _collect_job(spec_json: str, config: dict[str, Any], seed: int, out_dir: str
 
     torch.set_num_threads(1)
     spec = TaskSpec.from_json(spec_json)
-    dataset = collect_task(spec, CollectConfig(**config), seed,
-                           progress=Progress(config["steps"], spec.describe(), bar=show_bar))
+    log = ProgressLog(bars="tqdm" if show_bar else "lines", every_s=PROGRESS_PERIOD_S)
+    dataset = collect_task(spec, CollectConfig(**config), seed, progress=log)
     path = save_dataset(dataset, out_dir)
     return {"path": str(path), "task": spec.describe(), "transitions": len(dataset), "agent": dataset.metadata["agent"],
             "behavior_return": dataset.behavior_return, "random_return": dataset.random_return,

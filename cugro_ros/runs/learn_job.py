@@ -41,8 +41,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cugro_ros.core.cugro.loops import ProgressLog, steps_for
+from cugro_ros.core.cugro.loops import steps_for
 from cugro_ros.core.metrics import Metrics
+from cugro_ros.core.progress import ProgressLog
 
 Emit = Callable[[dict[str, Any]], None]
 

@@ -16,9 +16,9 @@ from typing import Any
 
 from cugro_ros.core.cugro.checkpoint import read_manifest
 from cugro_ros.core.cugro.config import CuGROConfig
-from cugro_ros.core.cugro.loops import ProgressLog, is_main_process
 from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
 from cugro_ros.core.evaluation.report import method_result, write_json
+from cugro_ros.core.progress import ProgressLog, is_main_process
 
 EVALUATIONS = "evaluations.json"
 

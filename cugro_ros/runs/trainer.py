@@ -24,10 +24,10 @@ from cugro_ros.core.cugro.checkpoint import CheckpointError, write_checkpoint
 from cugro_ros.core.cugro.config import CuGROConfig
 from cugro_ros.core.cugro.distributed import DistContext
 from cugro_ros.core.cugro.learner import CuGROLearner, TaskProgress, dataset_fingerprint
-from cugro_ros.core.cugro.loops import ProgressLog, is_main_process
 from cugro_ros.core.cugro.methods import Method, get_method
 from cugro_ros.core.data import Dataset
 from cugro_ros.core.metrics import Metrics
+from cugro_ros.core.progress import ProgressLog, is_main_process
 from cugro_ros.runs.run_dir import (
     checkpoint_name,
     completed_checkpoints,

@@ -46,7 +46,6 @@ from cugro_ros.core.cugro.learner_checkpoint import LearnerCheckpoint
 from cugro_ros.core.cugro.loops import (
     FitStats,
     IndexSampler,
-    ProgressLog,
     fit,
     peak_memory_mb,
     reset_peak_memory,
@@ -69,6 +68,7 @@ from cugro_ros.core.diffusion.schedule import VPSchedule
 from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.normalize import MinMaxNormalizer
 from cugro_ros.core.precision import PrecisionError, check_precision, compute_precision
+from cugro_ros.core.progress import ProgressLog
 from cugro_ros.core.tasks import TaskSpec, make_env
 
 PHASES = ("replay", "state", "behavior", "relabel", "critic")

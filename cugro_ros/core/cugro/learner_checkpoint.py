@@ -13,9 +13,9 @@ import torch
 from cugro_ros import __version__
 from cugro_ros.core.cugro.checkpoint import CheckpointError, load_into, read_arrays, read_manifest, read_weights
 from cugro_ros.core.cugro.config import CuGROConfig
-from cugro_ros.core.cugro.loops import ProgressLog
 from cugro_ros.core.cugro.records import PolicyFrame, TaskProgress, TaskRecord
 from cugro_ros.core.precision import resolve_precision
+from cugro_ros.core.progress import ProgressLog
 
 if TYPE_CHECKING:
     from cugro_ros.core.cugro.learner import CuGROLearner

@@ -2,7 +2,6 @@
 
 - `IndexSampler`: which rows go into each minibatch. Every rank builds the same seeded permutation
   and takes its own slice of each global batch, so sharding by rank is a constructor argument.
-- `ProgressLog`: the per-phase progress bar (loss, rate, ETA) and summary lines; only rank 0 prints.
 - `fit`: the gradient-step loop over a `loss_fn(indices) -> loss`. The model and the data live in
   the closure; `fit` only sees indices, the parameters and the optimiser settings. Under DDP
   (distributed.py) the closure's loss is a DistributedDataParallel forward, whose backward
@@ -14,7 +13,6 @@ from __future__ import annotations
 
 import math
 import resource
-import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -22,6 +20,8 @@ from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
+
+from cugro_ros.core.progress import ProgressLog
 
 if TYPE_CHECKING:
     from cugro_ros.core.cugro.distributed import DistContext
@@ -71,13 +71,6 @@ def steps_for(steps: int, epochs: float | None, rows: int, batch_size: int) -> i
     return max(1, math.ceil(epochs * rows / batch_size))
 
 
-def is_main_process() -> bool:
-    """Rank 0 (or no process group): the process that logs and writes checkpoints."""
-    if torch.distributed.is_available() and torch.distributed.is_initialized():
-        return torch.distributed.get_rank() == 0
-    return True
-
-
 # --------------------------------------------------------------------------------------------
 # Memory
 
@@ -110,36 +103,6 @@ def peak_memory_mb(since_reset: bool) -> float:
         if hwm is not None:
             return hwm / 1024.0
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux reports KiB
-
-
-# --------------------------------------------------------------------------------------------
-# Logging
-
-
-class ProgressLog:
-    """A tqdm bar per phase (loss + ETA) and one summary line per phase; silent off rank 0."""
-
-    def __init__(self, enabled: bool = True, stream=None):
-        self.enabled = enabled and is_main_process()
-        self.stream = stream or sys.stderr
-        self.metrics = None       # a core.metrics.Metrics while a run directory records them (rank 0 only)
-
-    def scalar(self, tag: str, value: float, step: int) -> None:
-        """A training loss or evaluation score for TensorBoard (only while `metrics` is set)."""
-        if self.metrics is not None:
-            self.metrics.scalar(tag, value, step)
-
-    def bar(self, total: int, desc: str):
-        from tqdm import tqdm
-
-        # On a terminal the bar redraws every second; into a log file it writes a line every 30 s.
-        tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        return tqdm(total=total, desc=desc, disable=not self.enabled, file=self.stream, dynamic_ncols=True,
-                    leave=False, mininterval=1.0 if tty else 30.0)
-
-    def info(self, message: str) -> None:
-        if self.enabled:
-            print(message, file=self.stream, flush=True)
 
 
 @dataclass

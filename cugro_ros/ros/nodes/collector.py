@@ -41,17 +41,18 @@ from std_srvs.srv import Trigger
 
 from cugro_ros.core.agents import AGENTS, AgentLoop
 from cugro_ros.core.finite import ObservationError, check_model_input
+from cugro_ros.core.progress import LineBar, ProgressLog
 from cugro_ros.core.simulation import Transition
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
 from cugro_ros.ros import common
 from cugro_ros.runs.collect import (
     CollectConfig,
     ConfigError,
-    Progress,
     build_loop_for,
     finish_dataset,
     load_profile,
     reference_evaluations,
+    report_step,
     save_dataset,
     task_seed,
 )
@@ -111,7 +112,7 @@ class TaskRun:
     spec: TaskSpec
     config: CollectConfig
     loop: AgentLoop
-    progress: Progress
+    progress: LineBar
     seed: int                                # the collector's seed when the task began (the agent's)
     started: float = dataclasses.field(default_factory=time.perf_counter)
     awaiting: np.ndarray | None = None       # the action sent, until its transition is in
@@ -246,8 +247,8 @@ class CollectorNode(Node):
         config = self._config
         loop = build_loop_for(spec, config, self._params.seed)
         label = f"{spec.describe()} {loop.agent.kind}"
-        progress = Progress(config.steps, label, bar=False, sink=self.get_logger().info,
-                            every_s=self._params.log_period_s)
+        progress = ProgressLog(sink=self.get_logger().info, bars="lines",
+                               every_s=self._params.log_period_s).bar(config.steps, label, unit="steps")
         self.task_run = TaskRun(spec, config, loop, progress, seed=self._params.seed)
         self.state = self.COLLECTING
         self.get_logger().info(f"task {spec.describe()}: {loop.agent.kind} from scratch (seed "
@@ -331,7 +332,7 @@ class CollectorNode(Node):
             run.foreign += 1  # someone else drives the simulator too; the stream is still learned from
         run.awaiting = None
         run.loop.observe(t)
-        run.progress.update(run.loop)
+        report_step(run.progress, run.loop)
         if run.loop.steps >= run.config.steps:
             self._finish(run)
         else:

@@ -237,10 +237,10 @@ def replay(args: argparse.Namespace) -> int:
         print("cugro replay: --rate must be > 0", file=sys.stderr)
         return 2
     import rclpy
-    from tqdm import tqdm
 
     from cugro_ros.core.data.dataset import DatasetError
     from cugro_ros.core.data.mcap_io import dataset_info
+    from cugro_ros.core.progress import ProgressLog
 
     try:
         total = sum(dataset_info(p).get("transitions", 0) for p in args.files)
@@ -253,7 +253,7 @@ def replay(args: argparse.Namespace) -> int:
     try:
         replayer = _Replayer(node, args)
         rounds = 0
-        with tqdm(total=total, unit="tr", desc="replay", file=sys.stderr, mininterval=1.0) as bar:
+        with ProgressLog(every_s=10.0).bar(total, "replay", unit="tr") as bar:
             while True:       # --loop: until SIGINT (KeyboardInterrupt below)
                 for i, path in enumerate(args.files):
                     replayer.replay_file(path, i == 0 and rounds == 0, bar.update)
