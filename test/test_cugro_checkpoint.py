@@ -188,3 +188,18 @@ def test_config_differences_ignores_steps_only_where_both_use_the_same_epochs():
     assert config_differences(load_config("test").to_dict(), d) == ["critic.steps"]
     e = load_config("test", {"behavior.epochs": 5.0, "replay.steps": 3}).to_dict()
     assert config_differences(a, e) == ["replay.steps"]              # replay has no epochs
+
+
+def test_the_learner_ledger_is_reconciled_with_the_checkpoints(tmp_path):
+    """runs/run_dir.load_ledger: the checkpoints are the truth; an unreadable ledger is named and rebuilt."""
+    from cugro_ros.runs.run_dir import LEDGER, load_ledger, save_ledger
+
+    assert load_ledger(tmp_path) == ([], [], [])
+    spec = {"family": "hopper_vel", "index": 0}
+    queued = {"paths": ["/d/task000.mcap"], "spec": spec, "source": "announcement"}
+    save_ledger(tmp_path, [{"position": 0, "spec": spec, "paths": [], "checkpoint": "gone"}], [queued])
+    learned, pending, problems = load_ledger(tmp_path)
+    assert (learned, pending, problems) == ([], [queued], [])   # no task_00/ on disk: nothing is learned
+    (tmp_path / LEDGER).write_text("{not json")
+    learned, pending, problems = load_ledger(tmp_path)
+    assert (learned, pending) == ([], []) and len(problems) == 1 and LEDGER in problems[0], problems

@@ -4,6 +4,7 @@
     RUN/task_01/            ... after task 1
     RUN/task_02.partial/    phase checkpoint of the task in progress (replaced after every phase,
                             removed once task_02/ is written)
+    RUN/learner_state.json  the learner node's ledger: tasks learned (from which files) and queued
 
 The trainer (`cugro train`, the benchmark), the learner node's worker and the learner node itself all
 read run directories through these functions: which checkpoints are complete, the newest one, where
@@ -12,11 +13,16 @@ the partial one goes, what the directory was trained with and whether a new run 
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from typing import Any
 
 from cugro_ros.core.cugro.manifest import MANIFEST, CheckpointError, read_manifest
+from cugro_ros.core.files import write_json_atomic
+
+LEDGER = "learner_state.json"
+LEDGER_FORMAT = "cugro-learner-state"
 
 _COMPLETE = re.compile(r"^task_(\d+)$")
 # Settings that do not change what is learned; a resumed run may change them.
@@ -95,3 +101,44 @@ def incompatibility(where: str | Path, stored_method: str, stored_config: dict[s
     if diff:
         return f"{where} was trained with a different config (differs in {', '.join(diff[:6])})"
     return None
+
+
+def load_ledger(run_dir: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
+    """The learner node's ledger of `run_dir`, reconciled with the checkpoints on disk: (learned, pending,
+    problems). The checkpoints are the truth: one learned entry per task the newest one knows (its paths
+    from the ledger where it has them); a queued entry for a task already learned is dropped. An unreadable
+    ledger or manifest is a problem (a message naming the file), and the ledger is rebuilt from the rest."""
+    run_dir = Path(run_dir)
+    path = run_dir / LEDGER
+    problems: list[str] = []
+    learned: list[dict[str, Any]] = []
+    pending: list[dict[str, Any]] = []
+    if path.is_file():
+        try:
+            data = json.loads(path.read_text())
+            if data.get("format") != LEDGER_FORMAT:
+                raise ValueError(f"format is {data.get('format')!r}")
+            learned, pending = list(data["learned"]), list(data["pending"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            problems.append(f"{path} is unreadable ({exc}): rebuilt from the checkpoints")
+    done = completed_checkpoints(run_dir)
+    tasks: list[dict[str, Any]] = []
+    if done:
+        try:
+            tasks = read_manifest(done[max(done)])["tasks"]
+        except (OSError, ValueError, KeyError) as exc:
+            problems.append(f"cannot read {done[max(done)]}/{MANIFEST}: {exc}")
+    by_position = {e.get("position"): e for e in learned if isinstance(e, dict)}
+    reconciled = []
+    for k, task in enumerate(tasks):
+        entry = by_position.get(k) or {"position": k, "paths": [], "source": "checkpoint"}
+        entry.update(position=k, spec=task["spec"], checkpoint=str(done.get(k, done[max(done)])))
+        reconciled.append(entry)
+    known = [e["spec"] for e in reconciled]
+    return reconciled, [e for e in pending if isinstance(e, dict) and e.get("spec") not in known], problems
+
+
+def save_ledger(run_dir: str | Path, learned: list[dict[str, Any]], pending: list[dict[str, Any]]) -> Path:
+    """Write the ledger atomically; raises OSError."""
+    return write_json_atomic(Path(run_dir) / LEDGER, {"format": LEDGER_FORMAT, "version": 1, "learned": learned,
+                                                      "pending": pending})

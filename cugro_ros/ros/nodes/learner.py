@@ -16,7 +16,7 @@ Inputs (names relative, see docs/pipeline.md):
   feeds it like a live robot.
 
 Each new task (by task spec: an announcement of a task already learned or queued does not train
-again) is learned, in arrival order and exactly once, by `core.pipeline_learning` in a worker
+again) is learned, in arrival order and exactly once, by `runs.learn_job` in a worker
 process, so the executor keeps answering while torch trains. The node resumes from its last
 checkpoint after a restart: the run directory holds `task_NN/` checkpoints and a ledger
 (`learner_state.json`) of what was learned from which files and what is still queued; a phase
@@ -33,12 +33,9 @@ Paths that arrive in messages must lie inside `dataset_roots` and be finished da
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import os
 import queue
 import sys
-import tempfile
 import time
 from collections import Counter, deque
 from pathlib import Path
@@ -51,111 +48,22 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from cugro_ros.core.cugro.manifest import CheckpointError, read_manifest
-from cugro_ros.core.files import write_json_atomic
 from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
 from cugro_ros.ros import common
-from cugro_ros.runs.learn_job import LearnJobError, Worker, load_learning_config
+from cugro_ros.runs.learn_job import Worker
+from cugro_ros.runs.learner_setup import LEARNING_PARAMS, MODES, LearnerParams, check_params
 from cugro_ros.runs.paths import REASONS, PathRefused, dataset_spec, finished_dataset
-from cugro_ros.runs.run_dir import completed_checkpoints, incompatibility, stored_run
+from cugro_ros.runs.run_dir import LEDGER, load_ledger, save_ledger
 
-MODES = ("datasets", "stream")
 LEARN_TOPIC = "~/learn"
 PROGRESS_TOPIC = "~/progress"
-LEDGER = "learner_state.json"
-LEDGER_FORMAT = "cugro-learner-state"
 POLL_PERIOD_S = 0.05
 REQUEST_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST)
 
 
-@dataclasses.dataclass(frozen=True)
-class LearnerParams:
-    method: str = "cugro"
-    config: str = "cpu"
-    config_overrides: tuple[str, ...] = ()
-    checkpoint_dir: str = "checkpoints"
-    dataset_roots: tuple[str, ...] = ("datasets",)
-    mode: str = "datasets"
-    learn_announced: bool = True
-    sequence_length: int = 0
-    stream_dir: str = ""
-    stream_idle_timeout_s: float = 5.0
-    stream_queue_depth: int = 10000
-    progress_period_s: float = 0.5
-    diagnostics_period_s: float = 1.0
-    tensorboard: bool = True
-
-    @property
-    def run_dir(self) -> Path:
-        return Path(self.checkpoint_dir).expanduser().absolute()
-
-    @property
-    def stream_path(self) -> Path:
-        return Path(self.stream_dir).expanduser().absolute() if self.stream_dir else self.run_dir / "streams"
-
-
 READ_ONLY = ("mode", "stream_queue_depth", "progress_period_s", "diagnostics_period_s")
-# Changing one of these while a task is being learned is refused.
-LEARNING_PARAMS = ("method", "config", "config_overrides", "checkpoint_dir", "sequence_length")
-
-
-def parse_overrides(items: tuple[str, ...]) -> dict[str, Any]:
-    from cugro_ros.core.cugro.config import parse_override
-
-    out = {}
-    for item in items:
-        try:
-            key, value = parse_override(item)
-        except ConfigError as exc:
-            raise ConfigError(f"config_overrides: {exc}") from None
-        out[key] = value
-    return out
-
-
-def check_params(p: LearnerParams) -> dict[str, Any]:
-    """Validate the parameters as a whole; the reason names the parameter. Returns the resolved learning setup."""
-    from cugro_ros.core.cugro.methods import get_method
-
-    if p.mode not in MODES:
-        raise ConfigError(f"mode must be one of {list(MODES)}, got '{p.mode}'")
-    try:
-        method = get_method(p.method)
-    except ValueError as exc:
-        raise ConfigError(f"method: {exc}") from None
-    if method.joint:
-        raise ConfigError("method 'multitask' trains once on every dataset: not a continual method for the node "
-                          "(use `cugro train --method multitask`)")
-    overrides = parse_overrides(p.config_overrides)
-    try:
-        config = load_learning_config(p.config, overrides)
-    except LearnJobError as exc:
-        raise ConfigError(f"config/config_overrides: {exc}") from None
-    config = method.configure(config)
-    if not p.checkpoint_dir:
-        raise ConfigError("checkpoint_dir must not be empty")
-    try:
-        p.run_dir.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=p.run_dir, prefix=".learner-write-test-")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise ConfigError(f"checkpoint_dir '{p.checkpoint_dir}' is not a writable directory: "
-                          f"{exc.strerror or exc}") from None
-    try:
-        stored = stored_run(p.run_dir)
-    except CheckpointError as exc:
-        raise ConfigError(f"checkpoint_dir: {exc}") from None
-    if stored is not None:
-        problem = incompatibility(f"checkpoint_dir '{p.checkpoint_dir}'", *stored, method.name, config.to_dict())
-        if problem:
-            raise ConfigError(f"{problem}: use another checkpoint_dir")
-    if not any(r for r in p.dataset_roots):
-        raise ConfigError("dataset_roots must name at least one directory")
-    if not 0.01 <= p.stream_idle_timeout_s <= 3600.0:
-        raise ConfigError(f"stream_idle_timeout_s must be in [0.01, 3600], got {p.stream_idle_timeout_s}")
-    return {"method": method.name, "config": config, "overrides": overrides}
 
 
 # --------------------------------------------------------------------------------------------
@@ -285,38 +193,14 @@ class LearnerNode(Node):
 
     def _load_ledger(self) -> None:
         """Learned tasks and the queue from the ledger, reconciled with the checkpoints on disk."""
-
-        learned, pending = [], []
-        if self.ledger_path.is_file():
-            try:
-                data = json.loads(self.ledger_path.read_text())
-                if data.get("format") != LEDGER_FORMAT:
-                    raise ValueError(f"format is {data.get('format')!r}")
-                learned, pending = list(data["learned"]), list(data["pending"])
-            except (OSError, ValueError, KeyError, TypeError) as exc:
-                self.get_logger().error(f"{self.ledger_path} is unreadable ({exc}): rebuilt from the checkpoints")
-        done = completed_checkpoints(self._params.run_dir)
-        tasks: list[dict[str, Any]] = []
-        if done:
-            try:
-                tasks = read_manifest(done[max(done)])["tasks"]
-            except (OSError, ValueError, KeyError) as exc:
-                self.get_logger().error(f"cannot read {done[max(done)]}/manifest.json: {exc}")
-        # The checkpoints are the truth: one learned entry per task they know.
-        by_position = {e.get("position"): e for e in learned}
-        self.learned = []
-        for k, task in enumerate(tasks):
-            entry = by_position.get(k) or {"position": k, "paths": [], "source": "checkpoint"}
-            entry.update(position=k, spec=task["spec"], checkpoint=str(done.get(k, done[max(done)])))
-            self.learned.append(entry)
-        known = [e["spec"] for e in self.learned]
-        self.pending = [e for e in pending if e.get("spec") not in known]
+        self.learned, self.pending, problems = load_ledger(self._params.run_dir)
+        for problem in problems:
+            self.get_logger().error(problem)
         self._save_ledger()
 
     def _save_ledger(self) -> None:
         try:
-            write_json_atomic(self.ledger_path, {"format": LEDGER_FORMAT, "version": 1, "learned": self.learned,
-                                                  "pending": self.pending})
+            save_ledger(self._params.run_dir, self.learned, self.pending)
         except OSError as exc:
             self._error(f"cannot write {self.ledger_path}: {exc}")
 
