@@ -32,6 +32,7 @@ from cugro_ros.core.diffusion.analytic import GaussianMixtureDenoiser  # noqa: E
 from cugro_ros.core.diffusion.models import BehaviorModel  # noqa: E402
 from cugro_ros.core.diffusion.samplers import SOLVERS, sample  # noqa: E402
 from cugro_ros.core.diffusion.schedule import VPSchedule  # noqa: E402
+from cugro_ros.core.evaluation.episodes import percentile  # noqa: E402
 
 
 class CriticMLP(nn.Module):
@@ -47,11 +48,6 @@ class CriticMLP(nn.Module):
 
     def forward(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([s, a], dim=-1)).squeeze(-1)
-
-
-def percentile(xs: list[float], q: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(round(q / 100 * (len(xs) - 1))))]
 
 
 def time_decisions(behavior, critic, state, solver, steps, m, decisions, warmup=20) -> list[float]:

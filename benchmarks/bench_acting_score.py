@@ -30,34 +30,14 @@ import torch  # noqa: E402
 
 from cugro_ros.core.cugro.policy import CuGROPolicy  # noqa: E402
 from cugro_ros.core.diffusion.samplers import SOLVERS  # noqa: E402
-from cugro_ros.core.evaluation.episodes import evaluate_checkpoint  # noqa: E402
-from cugro_ros.core.tasks import make_env  # noqa: E402
+from cugro_ros.core.evaluation.episodes import decision_times_ms, evaluate_checkpoint, percentile  # noqa: E402
 from cugro_ros.runs.trainer import latest_checkpoint  # noqa: E402
-
-
-def percentile(xs: list[float], q: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(round(q / 100 * (len(xs) - 1))))]
 
 
 def decision_latency(path, solver: str, steps: int, decisions: int, task: int) -> list[float]:
     """ms per `act` on states of a real episode (the policy's own rollout, first `decisions` + 20 steps)."""
     policy = CuGROPolicy.from_checkpoint(path, seed=0, solver=solver, steps=steps)
-    env = make_env(policy.tasks[task])
-    obs, _ = env.reset(seed=0)
-    out = []
-    try:
-        for i in range(decisions + 20):
-            t0 = time.perf_counter()
-            action = policy.act(obs, task)
-            if i >= 20:
-                out.append((time.perf_counter() - t0) * 1e3)
-            obs, _, term, trunc, _ = env.step(action)
-            if term or trunc:
-                obs, _ = env.reset(seed=i)
-    finally:
-        env.close()
-    return out
+    return decision_times_ms(policy.act, policy.tasks[task], task, decisions)
 
 
 def main() -> None:

@@ -4,12 +4,14 @@
 ones together: one `act_batch` call (one batched diffusion pass for every env's candidates) per time
 step. This is a hand-rolled synchronous vector env: gymnasium's SyncVectorEnv would auto-reset
 finished envs, while an evaluation episode must stop at its first termination or at the horizon.
+`decision_times_ms` times single-state decisions on a real episode (the latency benchmarks).
 """
 
 from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -80,3 +82,31 @@ def evaluate_checkpoint(path: str | os.PathLike, episodes: int | None = None, se
                   deterministic=deterministic, acting=policy.describe()["acting"],
                   specs=[t.to_dict() for t in policy.tasks])
     return result
+
+
+def decision_times_ms(act: Callable[[np.ndarray, int], np.ndarray], spec: TaskSpec, task_index: int,
+                      decisions: int, warmup: int = 20) -> list[float]:
+    """ms per single-state decision `act(obs, task_index)` on the states of a real episode of `spec` (the
+    policy's own rollout, reset with seeds 0, 1, ...), the first `warmup` decisions dropped."""
+    env = make_env(spec)
+    obs, _ = env.reset(seed=0)
+    out = []
+    try:
+        for i in range(decisions + warmup):
+            t0 = time.perf_counter()
+            action = act(obs, task_index)
+            if i >= warmup:
+                out.append((time.perf_counter() - t0) * 1e3)
+            obs, _, term, trunc, _ = env.step(action)
+            if term or trunc:
+                obs, _ = env.reset(seed=i)
+    finally:
+        env.close()
+    return out
+
+
+def percentile(values: list[float], q: float) -> float:
+    """The q-th percentile (0..100) by nearest rank, as the latency benchmarks report it."""
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(round(q / 100 * (len(ordered) - 1))))]
+
