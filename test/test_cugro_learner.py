@@ -223,3 +223,65 @@ def test_task_conditioned_behavior_uses_each_rows_task(datasets, tmp_path):
     a = learner.act_batch(obs, 0, deterministic=True, generator=torch.Generator().manual_seed(3))
     b = policy.learner.act_batch(obs, 0, deterministic=True, generator=torch.Generator().manual_seed(3))
     assert np.allclose(a, b)
+
+
+def test_the_one_pass_model_recovers_the_quantiles_of_a_known_distribution():
+    """OnePassBehavior (core/cugro/one_pass.py): fitted by the Huber quantile loss to actions a = s * 0.5 + U(-0.4,
+    0.4) it returns G(s, tau) ~ 0.5 s + (0.8 tau - 0.4), the tau-quantile; its samples are a batch per state."""
+    from cugro_ros.core.cugro.one_pass import OnePassBehavior
+
+    torch.manual_seed(0)
+    model = OnePassBehavior(1, 1, hidden=(64, 64), features=16, kappa=0.01)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(1500):
+        s = torch.rand(256, 1, generator=g) * 2 - 1
+        a = 0.5 * s + (torch.rand(256, 1, generator=g) * 0.8 - 0.4)
+        loss = model.loss(s, a, generator=g)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    s = torch.tensor([[-0.6], [0.0], [0.6]])
+    for tau in (0.1, 0.5, 0.9):
+        got = model.actor(s, torch.full((3, 1), tau)).squeeze(1)
+        assert torch.allclose(got, 0.5 * s.squeeze(1) + 0.8 * tau - 0.4, atol=0.06), (tau, got)
+    draws = model.sample(s, num_per_state=400, generator=g)
+    assert draws.shape == (1200, 1)
+    per_state = draws.reshape(3, 400, 1)
+    assert torch.allclose(per_state.mean(dim=1).squeeze(1), 0.5 * s.squeeze(1), atol=0.05)
+    with pytest.raises(ValueError, match="task-conditioned"):
+        OnePassBehavior(1, 1, num_task_slots=4).sample(s)
+
+
+def test_one_pass_acting_is_a_learner_option_that_survives_a_checkpoint(datasets, tmp_path):
+    """one_pass.enabled fits the IQN in the behavior phase on the behavior model's rows; acting.candidates: iqn
+    draws the candidates from it (no ODE solve), from the learner and from a reloaded checkpoint alike; asking
+    for iqn without the model is refused with the key named."""
+    from cugro_ros.core.cugro.checkpoint import write_checkpoint
+    from cugro_ros.core.cugro.config import ConfigError
+    from cugro_ros.core.cugro.one_pass import OnePassBehavior
+    from cugro_ros.core.cugro.policy import CuGROPolicy
+
+    overrides = {"behavior.task_conditioned": True, "one_pass.enabled": True, "one_pass.steps": 30,
+                 "one_pass.hidden": [32, 32], "acting.candidates": "iqn"}
+    learner = _run("cugro", datasets, 2, overrides)
+    assert isinstance(learner.one_pass, OnePassBehavior) and learner.one_pass.task_conditioned
+    fit = learner.history[-1]["phases"]["behavior"]
+    assert fit["one_pass_fit"]["steps"] == 30 and fit["one_pass_fit"]["samples"] == 30 * 256
+    calls = []
+    original = learner.behavior.sample
+    learner.behavior.sample = lambda *a, **k: calls.append(1) or original(*a, **k)
+    obs = datasets[1].obs[:5]
+    a = learner.act_batch(obs, 1, generator=torch.Generator().manual_seed(2))
+    assert calls == [] and a.shape == (5, datasets[1].act_dim) and np.all(np.isfinite(a))
+    rec = learner.records[1]
+    assert np.all(a >= np.asarray(rec.action_low) - 1e-9) and np.all(a <= np.asarray(rec.action_high) + 1e-9)
+    path = tmp_path / "ckpt"
+    write_checkpoint(path, learner.manifest(), learner.weights(), None)
+    policy = CuGROPolicy.from_checkpoint(path)
+    b = policy.learner.act_batch(obs, 1, generator=torch.Generator().manual_seed(2))
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    policy.set_acting(candidates="diffusion")         # the same checkpoint acts through the ODE as well
+    assert np.all(np.isfinite(policy.act_batch(obs, 1)))
+    with pytest.raises(ConfigError, match="acting.candidates.*one_pass.enabled"):
+        load_config("test", {"acting.candidates": "iqn"})

@@ -213,6 +213,14 @@ def test_parameters_are_validated_when_set(run_dir, harness_factory):
     h.spin_until(lambda: h.policy.served.path == (run_dir / "task_01").resolve(), "the parameter's checkpoint")
     assert h.policy.set_parameters([Parameter("task_index", value=1)])[0].successful
     assert h.act(_observations(1)[0]).shape == (6,)          # no task topic needed with task_index >= 0
+    # iqn candidates need a checkpoint trained with one_pass.enabled: refused, named, and serving goes on
+    result = h.policy.set_parameters([Parameter("acting_candidates", value="iqn")])[0]
+    assert not result.successful and "one_pass.enabled" in result.reason, result.reason
+    result = h.policy.set_parameters([Parameter("acting_candidates", value="fast")])[0]
+    assert not result.successful and "acting_candidates" in result.reason
+    assert h.policy.set_parameters([Parameter("acting_candidates", value="diffusion")])[0].successful
+    assert h.policy.served.policy.acting.candidates == "diffusion"
+    assert h.act(_observations(1)[0]).shape == (6,)
 
 
 def test_a_checkpoint_parameter_set_is_loaded_before_it_is_accepted_and_shows_what_serves(run_dir, harness_factory,

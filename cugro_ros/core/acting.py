@@ -67,6 +67,10 @@ def select_actions(
 ) -> Tensor:
     """Batched SfBC acting: B states (B, state_dim) -> (B, action_dim), B*M candidates in one sampling pass.
 
+    `behavior`: where the candidates come from: a diffusion `BehaviorModel` (the ODE with `solver` and
+    `steps`) or anything with its `state_dim` and `sample(...)` signature (core/cugro/one_pass.py: one
+    forward pass, `solver` and `steps` unused).
+
     `task_ids`: the task condition of a task-conditioned behavior model (mu(a | s, k)); None otherwise."""
     if states_norm.ndim != 2 or states_norm.shape[1] != behavior.state_dim:
         raise ValueError(f"select_actions: states must be (B, {behavior.state_dim}), got {tuple(states_norm.shape)}")

@@ -26,6 +26,7 @@ POLICY_FRAMES = ("global", "task")
 BATCH_MODES = ("global", "per_rank")
 LR_SCALINGS = ("none", "linear", "sqrt")
 BACKENDS = ("auto", "gloo", "nccl")
+CANDIDATE_SOURCES = ("diffusion", "iqn")
 
 
 @dataclass
@@ -98,9 +99,28 @@ class ReplayConfig:
 
 
 @dataclass
+class OnePassConfig:
+    """Ours (seed 001's generative actor, not in the CuGRO paper): an IQN behaviour model G(s[, k], tau)
+    fitted in the behavior phase on the diffusion model's rows (real + replayed), Huber quantile loss;
+    `acting.candidates: iqn` then draws the M candidates in one forward pass (core/cugro/one_pass.py).
+    Task-conditioned exactly when `behavior.task_conditioned` is."""
+
+    enabled: bool = False
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
+    features: int = 64           # cosine embedding features per action dimension
+    lr: float = 3e-4
+    batch_size: int = 256
+    steps: int = 4000            # gradient steps per task when `epochs` is null
+    epochs: float | None = None
+    kappa: float = 0.1           # Huber threshold in the normalised action space [-1, 1]
+    grad_clip: float = 0.0
+
+
+@dataclass
 class ActingConfig:
     """SfBC selection at decision time (design note, "Acting")."""
 
+    candidates: str = "diffusion"    # diffusion: the behavior model's ODE; iqn: the one-pass model (ours)
     solver: str = DEFAULT_SOLVER     # dpmpp_2m (core/diffusion/samplers.py)
     steps: int = DEFAULT_STEPS       # SfBC acts with 15 steps
     num_candidates: int = 32     # M
@@ -167,6 +187,7 @@ class CuGROConfig:
     critic: CriticConfig = field(default_factory=CriticConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     acting: ActingConfig = field(default_factory=ActingConfig)
+    one_pass: OnePassConfig = field(default_factory=OnePassConfig)
     precision: PrecisionConfig = field(default_factory=PrecisionConfig)
     normalization: NormalizationConfig = field(default_factory=NormalizationConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
@@ -256,7 +277,22 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
     _check(r.steps >= 1, source, "replay.steps", "must be >= 1")
     _check(r.batch_size >= 1, source, "replay.batch_size", "must be >= 1")
     _check(r.noise_std > 0, source, "replay.noise_std", "must be > 0")
+    o = c.one_pass
+    _check(len(o.hidden) >= 1 and all(h >= 1 for h in o.hidden), source, "one_pass.hidden",
+           "must be a non-empty list of positive widths")
+    _check(o.features >= 1, source, "one_pass.features", "must be >= 1")
+    _check(o.lr > 0, source, "one_pass.lr", "must be > 0")
+    _check(o.batch_size >= 1, source, "one_pass.batch_size", "must be >= 1")
+    _check(o.steps >= 0, source, "one_pass.steps", "must be >= 0")
+    _check(o.epochs is None or o.epochs > 0, source, "one_pass.epochs", "must be > 0 or null")
+    _check(o.kappa > 0, source, "one_pass.kappa", "must be > 0")
+    _check(o.grad_clip >= 0, source, "one_pass.grad_clip", "must be >= 0 (0 = off)")
     a = c.acting
+    _check(a.candidates in CANDIDATE_SOURCES, source, "acting.candidates",
+           f"must be one of {list(CANDIDATE_SOURCES)}, got {a.candidates!r}")
+    _check(a.candidates != "iqn" or o.enabled, source, "acting.candidates",
+           "is 'iqn', which needs the one-pass model: set one_pass.enabled: true (it is trained with the behavior "
+           "model)")
     _check(a.solver in SOLVERS, source, "acting.solver", f"must be one of {sorted(SOLVERS)}, got {a.solver!r}")
     _check(a.steps >= 1, source, "acting.steps", "must be >= 1")
     _check(a.num_candidates >= 1, source, "acting.num_candidates", "must be >= 1")

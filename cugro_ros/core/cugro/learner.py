@@ -52,6 +52,7 @@ from cugro_ros.core.cugro.loops import (
     steps_for,
 )
 from cugro_ros.core.cugro.methods import Method, get_method
+from cugro_ros.core.cugro.one_pass import OnePassBehavior
 from cugro_ros.core.cugro.records import (
     PolicyFrame,
     TaskProgress,
@@ -107,6 +108,7 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         self.behavior: BehaviorModel | None = None
         self.state_model: StateModel | None = None
         self.critic: MultiHeadCritic | None = None
+        self.one_pass: OnePassBehavior | None = None   # `one_pass.enabled` (ours): IQN candidates for acting
         self.state_model_tasks = 0        # tasks the state model has been trained on
         self.history: list[dict[str, Any]] = []   # per learned task: position, spec, per-phase stats
         self.device = torch.device(config.device)
@@ -146,7 +148,11 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         self.state_model = (StateModel(state_dim, c.max_tasks, c.state.net.to_net_config(), self._schedule())
                             if with_state_model else None)
         self.critic = MultiHeadCritic(state_dim, action_dim, c.critic.hidden_dim, c.critic.num_layers, c.max_tasks)
-        for model in (self.behavior, self.state_model, self.critic):
+        o = c.one_pass
+        self.one_pass = (OnePassBehavior(state_dim, action_dim, tuple(o.hidden), o.features,
+                                         c.max_tasks if c.behavior.task_conditioned else 0, o.kappa)
+                         if o.enabled else None)
+        for model in (self.behavior, self.state_model, self.critic, self.one_pass):
             if model is not None:
                 model.to(self.device)
 
@@ -321,9 +327,11 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         """The behavior model's condition when sampling for one task: `task` if it is task-conditioned."""
         return int(task) if self.behavior.task_conditioned else None
 
-    def _fit_diffusion(self, model, c, phase: str, label: str, data: tuple[torch.Tensor, ...], position: int):
-        """Train `model.loss(*data)` (state model: states, task ids; behavior: states, actions[, task ids])
-        with rank-sharded batches, seeded noise and DDP when distributed; returns the fit statistics."""
+    def _fit_model(self, model, c, phase: str, label: str, data: tuple[torch.Tensor, ...], position: int,
+                   precision: str | None = None):
+        """Train `model.loss(*data)` (state model: states, task ids; behavior and one-pass model: states,
+        actions[, task ids]) with rank-sharded batches, seeded noise and DDP when distributed, in the
+        precision of `precision` (default: `phase`); returns the fit statistics."""
         first = data[0]
         d = self.dist
         plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, f"{phase}.batch_size")
@@ -334,7 +342,7 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
 
         def step():
             idx = sampler.next().to(self.device)
-            with self._precision(phase):   # the backward pass runs outside: fp32 master weights and Adam
+            with self._precision(precision or phase):   # the backward pass runs outside: fp32 weights and Adam
                 loss = run(lambda m: m.loss(*(x[idx] for x in data), generator=gen, shard=d.shard))
             return loss, len(idx)
 
@@ -357,7 +365,7 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
                 tasks.append(replay["heads"][rows])
         x = self._tensor(np.concatenate(parts))
         ids = self._tensor(np.concatenate(tasks), np.int64)
-        fs = self._fit_diffusion(self.state_model, c, "state", "state model", (x, ids), position)
+        fs = self._fit_model(self.state_model, c, "state", "state model", (x, ids), position)
         self.state_model_tasks = position + 1
         stats.update(rows=int(len(x)), state_fit=fs.to_dict())
 
@@ -380,8 +388,12 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         data = (self._tensor(s_norm), self._tensor(a_norm))
         if self.behavior.task_conditioned:
             data += (self._tensor(tasks, np.int64),)
-        fs = self._fit_diffusion(self.behavior, c, "behavior", "behavior model", data, position)
+        fs = self._fit_model(self.behavior, c, "behavior", "behavior model", data, position)
         stats.update(rows=int(len(data[0])), real_rows=int(len(dataset)), behavior_fit=fs.to_dict())
+        if self.one_pass is not None:   # ours: the same rows, the one-pass model (core/cugro/one_pass.py)
+            fo = self._fit_model(self.one_pass, self.config.one_pass, "one_pass", "one-pass model", data, position,
+                                 precision="behavior")
+            stats.update(one_pass_fit=fo.to_dict())
 
     def _train_critic(self, dataset: Dataset, progress: TaskProgress, stats: dict[str, Any]) -> None:
         c, position, seed = self.config.critic, progress.position, self.config.seed
@@ -497,8 +509,14 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         def q_fn(states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
             return self.critic(states, actions, task)
 
+        candidates = self.behavior
+        if a_cfg.candidates == "iqn":
+            if self.one_pass is None:
+                raise LearnerError("acting.candidates is 'iqn' but this learner has no one-pass model "
+                                   "(it was trained with one_pass.enabled: false)")
+            candidates = self.one_pass
         with self._precision("acting"):
-            a = select_actions(self.behavior, q_fn, s, a_cfg.num_candidates, a_cfg.alpha, a_cfg.num_selected,
+            a = select_actions(candidates, q_fn, s, a_cfg.num_candidates, a_cfg.alpha, a_cfg.num_selected,
                                deterministic, a_cfg.steps, a_cfg.solver, generator, self._behavior_task(task))
         raw = self.frame.action_norm(task).denormalize(to_numpy(a))
         rec = self.records[task]

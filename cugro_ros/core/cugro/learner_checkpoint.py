@@ -51,6 +51,8 @@ class LearnerCheckpoint:
             out["critic"] = self.critic.state_dict()
         if self.state_model is not None:
             out["state"] = self.state_model.state_dict()
+        if self.one_pass is not None:
+            out["one_pass"] = self.one_pass.state_dict()
         return out
 
     def replay_arrays(self, progress: TaskProgress | None) -> dict[str, np.ndarray] | None:
@@ -87,7 +89,9 @@ class LearnerCheckpoint:
             load_into(learner.critic, read_weights(path, manifest, "critic"), f"{path}/critic.pt")
             if learner.state_model is not None:
                 load_into(learner.state_model, read_weights(path, manifest, "state"), f"{path}/state.pt")
-            for model in (learner.behavior, learner.critic, learner.state_model):
+            if learner.one_pass is not None:
+                load_into(learner.one_pass, read_weights(path, manifest, "one_pass"), f"{path}/one_pass.pt")
+            for model in (learner.behavior, learner.critic, learner.state_model, learner.one_pass):
                 if model is not None:
                     model.eval()
         progress = None

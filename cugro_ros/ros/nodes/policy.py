@@ -71,12 +71,14 @@ class PolicyParams:
     deterministic: bool = False
     acting_steps: int = 0
     num_candidates: int = 0
+    acting_candidates: str = ""
     torch_threads: int = 1
     publish_decision_time: bool = False
     diagnostics_period_s: float = 1.0
 
 
 READ_ONLY = ("torch_threads", "publish_decision_time", "diagnostics_period_s")
+ACTING_PARAMS = ("acting_steps", "num_candidates", "acting_candidates")
 
 
 def resolve_checkpoint(path: str) -> Path:
@@ -94,6 +96,8 @@ def resolve_checkpoint(path: str) -> Path:
 def check_params(p: PolicyParams) -> None:
     if p.acting_steps < 0 or p.num_candidates < 0:
         raise ConfigError("acting_steps and num_candidates must be >= 0 (0: the checkpoint's)")
+    if p.acting_candidates not in ("", "diffusion", "iqn"):
+        raise ConfigError(f"acting_candidates must be '', diffusion or iqn, got {p.acting_candidates!r}")
     if p.task_index < -1:
         raise ConfigError(f"task_index must be >= -1 (-1: from the task topic), got {p.task_index}")
     if p.seed < 0:
@@ -222,6 +226,8 @@ class PolicyNode(Node):
             "deterministic": "arg-max over the candidates instead of the softmax draw",
             "acting_steps": "diffusion solver steps per decision (0: the checkpoint's acting.steps)",
             "num_candidates": "candidate actions per decision (0: the checkpoint's acting.num_candidates)",
+            "acting_candidates": "where the candidates come from: diffusion (the ODE), iqn (the one-pass model, "
+                                 "if the checkpoint was trained with one_pass.enabled) or '' (the checkpoint's)",
             "torch_threads": "torch threads for acting",
             "publish_decision_time": "also publish each decision's time (ms, std_msgs/Float64) on ~/decision_time, "
                                      "after its action (for latency measurements)",
@@ -245,6 +251,10 @@ class PolicyNode(Node):
         if "task_index" in changes and tasks is not None and new.task_index >= len(tasks):
             raise ConfigError(f"task_index {new.task_index} is not learned by the checkpoint in service "
                               f"(it knows tasks 0..{len(tasks) - 1})")
+        if current is not None and served is None and set(changes) & set(ACTING_PARAMS):
+            # the checkpoint in service must be able to act so (e.g. iqn needs its one-pass model)
+            acting = {f"acting.{k}": v for k, v in self._acting_overrides(new).items() if v is not None}
+            current.policy.learner.config.replace(**acting)
         return served
 
     def _after_set_parameters(self, old: PolicyParams, new: PolicyParams, served: Served | None,
@@ -254,8 +264,7 @@ class PolicyNode(Node):
         if served is not None:
             self._queued = None                 # an operator's choice outranks an older queued announcement
             self._serve(served)
-        elif self.served is not None and (old.acting_steps, old.num_candidates) != (new.acting_steps,
-                                                                                    new.num_candidates):
+        elif self.served is not None and any(getattr(old, k) != getattr(new, k) for k in ACTING_PARAMS):
             self.served.policy.set_acting(**self._acting_overrides())
         if served is None and (old.task_index, old.seed) != (new.task_index, new.seed):
             self._update_head()
@@ -278,7 +287,8 @@ class PolicyNode(Node):
 
     def _acting_overrides(self, params: PolicyParams | None = None) -> dict[str, Any]:
         p = params or self._params
-        return {"steps": p.acting_steps or None, "num_candidates": p.num_candidates or None}
+        return {"steps": p.acting_steps or None, "num_candidates": p.num_candidates or None,
+                "candidates": p.acting_candidates or None}
 
     def _load(self, path: Path, source: str, params: PolicyParams | None = None) -> Served:
         from cugro_ros.core.cugro.policy import CuGROPolicy
