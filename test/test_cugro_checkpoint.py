@@ -203,3 +203,22 @@ def test_the_learner_ledger_is_reconciled_with_the_checkpoints(tmp_path):
     (tmp_path / LEDGER).write_text("{not json")
     learned, pending, problems = load_ledger(tmp_path)
     assert (learned, pending) == ([], []) and len(problems) == 1 and LEDGER in problems[0], problems
+
+
+def test_a_run_written_before_a_config_section_existed_is_still_continued(trained, tmp_path):
+    """A manifest whose config lacks sections added since (one_pass, acting.candidates: as the previous version
+    wrote it) is read with their defaults: the learner node's check lets a run of the same config continue it."""
+    from cugro_ros.runs.run_dir import incompatibility, stored_run
+
+    run = tmp_path / "run"
+    shutil.copytree(trained[0], run)
+    for manifest_path in run.glob("task_*/manifest.json"):
+        manifest = json.loads(manifest_path.read_text())
+        manifest["config"].pop("one_pass")
+        manifest["config"]["acting"].pop("candidates")
+        manifest_path.write_text(json.dumps(manifest))
+    method, stored = stored_run(run)
+    assert stored["one_pass"]["enabled"] is False and stored["acting"]["candidates"] == "diffusion"
+    assert incompatibility(run, method, stored, "cugro", load_config("test").to_dict()) is None
+    problem = incompatibility(run, method, stored, "cugro", load_config("test", {"one_pass.enabled": True}).to_dict())
+    assert problem and "one_pass.enabled" in problem

@@ -80,16 +80,25 @@ def partial_checkpoint(run_dir: str | Path, position: int) -> Path:
 
 
 def stored_run(run_dir: str | Path) -> tuple[str, dict[str, Any]] | None:
-    """(method, config dict) the run directory's newest complete checkpoint was trained with; None if
-    it has none. CheckpointError when that manifest is unreadable."""
+    """(method, config dict) the run directory's newest complete checkpoint was trained with, its config
+    completed with this version's defaults; None if it has none. CheckpointError when that manifest is
+    unreadable or its config is not one this version can read."""
     done = completed_checkpoints(run_dir)
     if not done:
         return None
+    from cugro_ros.core.cugro.config import CuGROConfig
+
     manifest = read_manifest(done[max(done)])
+    where = f"checkpoint {done[max(done)]}"
     try:
-        return str(manifest["method"]), dict(manifest["config"])
+        method, stored = str(manifest["method"]), dict(manifest["config"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"checkpoint {done[max(done)]}: manifest has no method/config ({exc})") from None
+        raise CheckpointError(f"{where}: manifest has no method/config ({exc})") from None
+    # As this version reads it: a section added since it was written has its default (what it was trained with)
+    try:
+        return method, CuGROConfig.from_dict(stored, f"{where}/manifest.json config").to_dict()
+    except ValueError as exc:
+        raise CheckpointError(str(exc)) from None
 
 
 def incompatibility(where: str | Path, stored_method: str, stored_config: dict[str, Any], method: str,
