@@ -515,6 +515,7 @@ class PolicyNode(Node):
             "num_tasks": len(self.served.tasks) if self.served else 0,
             "task": self.task.describe() if self.task else "",
             "head": "" if self.head is None else self.head,
+            "candidates": self.served.policy.acting.candidates if self.served else "",   # diffusion | iqn
             "actions": self.counts["actions"],
             "actions_with_checkpoint": self.served.actions if self.served else 0,
             "last_decision_ms": f"{self._last_decision_s * 1e3:.3f}",
