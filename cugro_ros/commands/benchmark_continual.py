@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--summary", default=None, metavar="FILE",
                         help="with --seeds: merge this family's per-run metrics into FILE "
                              "(docs/results/summary.json; `cugro results-summary` makes the README table)")
+    parser.add_argument("--summary-name", default=None, metavar="NAME",
+                        help="the entry's name in the summary (default: the family), e.g. for a sampled sequence "
+                             "of a family beside its reference one")
     parser.add_argument("--episodes", type=int, default=None, help="evaluation episodes per task (default: config)")
     parser.add_argument("--eval-seed", type=int, default=None,
                         help="first evaluation episode seed (episode e uses seed + e; default: config)")
@@ -93,6 +96,6 @@ def run(args: argparse.Namespace) -> int:
     print(format_aggregate_table(doc))
     print(f"aggregate: {args.out}/aggregate.json")
     if args.summary:
-        path = update_summary(args.summary, args.family, doc)
+        path = update_summary(args.summary, args.summary_name or args.family, doc)
         print(f"summary: {path}")
     return 0
