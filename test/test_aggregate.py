@@ -100,3 +100,10 @@ def test_results_summary_rewrites_and_checks_a_readme(tmp_path, capsys):
 def test_the_readme_table_is_the_one_the_committed_summary_gives():
     assert cugro_main(["results-summary", "--summary", str(ROOT / "docs" / "results" / "summary.json"),
                        "--readme", str(ROOT / "README.md"), "--check"]) == 0
+
+
+def test_the_table_notes_name_each_entrys_tasks():
+    from cugro_ros.core.evaluation.aggregate import _tasks_text
+
+    assert _tasks_text([{"goal_velocity": 0.075}, {"goal_velocity": 1.8063436}]) == "goal_velocity 0.075 / 1.81"
+    assert _tasks_text([{"a": 1, "b": 2.0}, {"a": 3, "b": 4.5}]) == "a 1, b 2; a 3, b 4.5"

@@ -258,6 +258,18 @@ def update_summary(path, family: str, doc: Mapping[str, Any]):
     return write_json(path, merge_summary(current, family, summary_entry(doc)))
 
 
+def _tasks_text(params: Sequence[Mapping[str, Any]]) -> str:
+    """'goal_velocity 0.075 / 0.45 / 1.2' (one shared parameter), else 'a 1, b 2; a 3, b 4'."""
+    def show(v: Any) -> str:
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+    keys = {tuple(p) for p in params}
+    if len(keys) == 1 and len(next(iter(keys))) == 1:
+        (key,) = next(iter(keys))
+        return f"{key} " + " / ".join(show(p[key]) for p in params)
+    return "; ".join(", ".join(f"{k} {show(v)}" for k, v in p.items()) for p in params)
+
+
 def format_summary_table(summary: Mapping[str, Any]) -> str:
     """The README's results table (Markdown) from summary.json: mean ± std and the targets' ratios."""
     notes = []
@@ -266,7 +278,9 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
         ev = entry.get("evaluation") or {}
         runs = ", ".join(f"({c}, {s})" for c, s in zip(entry.get("collect_seeds", []), entry.get("seeds", []),
                                                           strict=False))
-        notes.append(f"- {family}: profile `{entry.get('profile')}` with {budget or 'its own budget'}; "
+        tasks = _tasks_text([p for p in entry.get("tasks") or [] if isinstance(p, Mapping)])
+        notes.append(f"- {family}: " + (f"tasks {tasks}; " if tasks else "")
+                     + f"profile `{entry.get('profile')}` with {budget or 'its own budget'}; "
                      f"{ev.get('episodes')} evaluation episodes per cell from seed {ev.get('seed')}; "
                      f"runs (collection seed, learner seed): {runs}")
     lines = notes + ["", "| family | method | runs | final average | mean forgetting | BWT | gap closed | vs oracle |",
