@@ -164,3 +164,19 @@ def test_a_run_writes_its_losses_and_scores_as_tensorboard_scalars(tmp_path, cap
     assert cugro_main(["train", "--config", "test", "--method", "finetune", "--out", str(off), "--quiet",
                        "--no-tensorboard", "--set", "critic.steps=5", files[0]]) == 0
     assert not (off / "tensorboard").exists()
+
+
+def test_stored_evaluation_settings_from_before_a_new_acting_field_still_match():
+    """evaluations.json written before `acting.candidates` existed is reused (its default is what was used);
+    a real difference (another seed) or an unreadable key is not."""
+    import json
+
+    from cugro_ros.core.cugro.config import load_config
+    from cugro_ros.runs.method_evaluation import _settings_key
+
+    c = load_config("test").to_dict()
+    old = {"evaluation": c["evaluation"], "acting": {k: v for k, v in c["acting"].items() if k != "candidates"}}
+    now = _settings_key({"evaluation": c["evaluation"], "acting": c["acting"]})
+    assert _settings_key(json.dumps(old, sort_keys=True)) == now
+    assert _settings_key({**old, "evaluation": {**c["evaluation"], "seed": 7}}) != now
+    assert _settings_key("{not json") is None and _settings_key({"acting": {"nope": 1}}) is None

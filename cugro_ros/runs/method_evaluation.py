@@ -11,16 +11,36 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from cugro_ros.core.cugro.checkpoint import read_manifest
-from cugro_ros.core.cugro.config import CuGROConfig
+from cugro_ros.core.cugro.config import ActingConfig, CuGROConfig, EvaluationConfig
 from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
 from cugro_ros.core.evaluation.report import method_result, write_json
+from cugro_ros.core.profiles import build_dataclass
 from cugro_ros.core.progress import ProgressLog, is_main_process
 
 EVALUATIONS = "evaluations.json"
+
+
+def _settings_key(settings: Any) -> str | None:
+    """The evaluation and acting settings as this version reads them (a field added since they were stored
+    has its default, which is what they were evaluated with), as a canonical JSON string; None if unreadable."""
+    if isinstance(settings, str):
+        try:
+            settings = json.loads(settings)
+        except json.JSONDecodeError:
+            return None
+    if not isinstance(settings, dict):
+        return None
+    try:
+        full = {"evaluation": asdict(build_dataclass(EvaluationConfig, settings.get("evaluation"), EVALUATIONS)),
+                "acting": asdict(build_dataclass(ActingConfig, settings.get("acting"), EVALUATIONS))}
+    except ValueError:
+        return None
+    return json.dumps(full, sort_keys=True)
 
 
 class MethodEvaluator:
@@ -31,12 +51,12 @@ class MethodEvaluator:
         self.log = log or ProgressLog(enabled=False)
         self.datasets = datasets
         self.rows: dict[int, dict[str, Any]] = {}
-        self._config_key = json.dumps({"evaluation": config.to_dict()["evaluation"],
-                                       "acting": config.to_dict()["acting"]}, sort_keys=True)
+        self._config_key = _settings_key({"evaluation": config.to_dict()["evaluation"],
+                                          "acting": config.to_dict()["acting"]})
         path = self.run_dir / EVALUATIONS
         if path.is_file():
             stored = json.loads(path.read_text())
-            if stored.get("settings") == self._config_key:   # other evaluation settings: evaluate again
+            if _settings_key(stored.get("settings")) == self._config_key:   # other settings: evaluate again
                 self.rows = {int(k): v for k, v in stored.get("rows", {}).items()}
 
     def evaluate(self, position: int, path: str | os.PathLike) -> dict[str, Any]:
@@ -45,7 +65,8 @@ class MethodEvaluator:
         ev = self.config.evaluation
         a = self.config.acting
         row = evaluate_checkpoint(path, ev.episodes, ev.seed, ev.deterministic, steps=a.steps, solver=a.solver,
-                                  num_candidates=a.num_candidates, alpha=a.alpha, num_selected=a.num_selected)
+                                  num_candidates=a.num_candidates, alpha=a.alpha, num_selected=a.num_selected,
+                                  candidates=a.candidates)
         self.rows[position] = row
         shown = " ".join(f"{s:.3f}" if s is not None else f"{r:.1f}" for s, r in zip(row["scores"], row["returns"],
                                                                                       strict=True))
