@@ -264,6 +264,11 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
             raise
         rclpy.logging.get_logger(name).debug(f"{type(exc).__name__} while the context shut down: {exc}")
     finally:
+        # Ignored at the OS level before anything is torn down: a SIGINT arriving while the executor, the
+        # node and the context are destroyed would otherwise run rclpy's C handler against guard conditions
+        # being freed (a SIGINT burst segfaulted, exit -11, once in CI). rclpy's shutdown restores the handler
+        # it chained to (ours, a no-op by then); it is ignored again after.
+        _ignore_sigint()
         if node is not None:
             if before_destroy is not None:
                 before_destroy(node)
