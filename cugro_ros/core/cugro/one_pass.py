@@ -20,7 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from cugro_ros.core.agents.gac import IQNActor, huber_quantile_loss
-from cugro_ros.core.diffusion.models import one_hot_tasks
+from cugro_ros.core.diffusion.models import task_condition
 
 
 class OnePassBehavior(nn.Module):
@@ -39,14 +39,7 @@ class OnePassBehavior(nn.Module):
         return self.num_task_slots > 0
 
     def condition(self, states: Tensor, task_ids: Tensor | int | None) -> Tensor:
-        if not self.task_conditioned:
-            if task_ids is not None:
-                raise ValueError("OnePassBehavior: task ids given to a model that is not task-conditioned")
-            return states
-        if task_ids is None:
-            raise ValueError("OnePassBehavior: this model is task-conditioned: pass task_ids")
-        return torch.cat([states, one_hot_tasks(task_ids, self.num_task_slots, states.shape[0], states,
-                                                "OnePassBehavior")], dim=1)
+        return task_condition(states, task_ids, self.num_task_slots, "OnePassBehavior")
 
     def loss(self, states: Tensor, actions: Tensor, task_ids: Tensor | None = None,
              generator: torch.Generator | None = None, shard: tuple[int, int] = (0, 1)) -> Tensor:

@@ -34,6 +34,18 @@ def _make_net(data_dim: int, cond_dim: int, net_config: NetConfig) -> DenseUNet:
     return DenseUNet(data_dim, cond_dim, cfg.widths, cfg.embed_dim, cfg.fourier_scale, cfg.fourier_features)
 
 
+def task_condition(states: Tensor, task_ids: Tensor | int | None, num_task_slots: int, who: str) -> Tensor:
+    """A behaviour model's condition: the states (N, state_dim), or [states, one_hot(k)] when it has task
+    slots; ValueError when task ids are missing for a task-conditioned model or given to one that is not."""
+    if num_task_slots == 0:
+        if task_ids is not None:
+            raise ValueError(f"{who}: task ids given to a model that is not task-conditioned")
+        return states
+    if task_ids is None:
+        raise ValueError(f"{who}: this model is task-conditioned (mu(a | s, k)): pass task_ids")
+    return torch.cat([states, one_hot_tasks(task_ids, num_task_slots, states.shape[0], states, who)], dim=1)
+
+
 def one_hot_tasks(task_ids: Tensor | int, num_task_slots: int, n: int, like: Tensor, who: str) -> Tensor:
     """One-hot task vectors (n, num_task_slots) for task indices (n,) or one int (repeated n times)."""
     ids = torch.as_tensor(task_ids, dtype=torch.long, device=like.device).reshape(-1)
@@ -70,14 +82,7 @@ class BehaviorModel(nn.Module):
 
     def condition(self, states: Tensor, task_ids: Tensor | int | None) -> Tensor:
         """The network's condition for normalised states (N, state_dim): the states, or [states, one_hot(k)]."""
-        if not self.task_conditioned:
-            if task_ids is not None:
-                raise ValueError("BehaviorModel: task ids given to a model that is not task-conditioned")
-            return states
-        if task_ids is None:
-            raise ValueError("BehaviorModel: this model is task-conditioned (mu(a | s, k)): pass task_ids")
-        return torch.cat([states, one_hot_tasks(task_ids, self.num_task_slots, states.shape[0], states,
-                                                "BehaviorModel")], dim=1)
+        return task_condition(states, task_ids, self.num_task_slots, "BehaviorModel")
 
     def _check(self, name: str, x: Tensor, dim: int) -> None:
         if x.ndim != 2 or x.shape[1] != dim:
