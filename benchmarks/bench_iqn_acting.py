@@ -34,9 +34,10 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from cugro_ros.core.acting import choose  # noqa: E402
-from cugro_ros.core.agents.gac import IQNActor, huber_quantile_loss  # noqa: E402
+from cugro_ros.core.acting import select_actions  # noqa: E402
+from cugro_ros.core.agents.gac import huber_quantile_loss  # noqa: E402
 from cugro_ros.core.cugro.datasets import find_task_datasets  # noqa: E402
+from cugro_ros.core.cugro.one_pass import OnePassBehavior  # noqa: E402
 from cugro_ros.core.cugro.policy import CuGROPolicy  # noqa: E402
 from cugro_ros.core.evaluation.episodes import decision_times_ms, percentile, run_episodes  # noqa: E402
 from cugro_ros.core.evaluation.metrics import normalized_score  # noqa: E402
@@ -44,12 +45,15 @@ from cugro_ros.runs.run_dir import latest_checkpoint  # noqa: E402
 
 
 def fit_iqn(states: np.ndarray, actions: np.ndarray, steps: int, batch: int, hidden: tuple[int, ...],
-            features: int, kappa: float, lr: float, seed: int) -> tuple[IQNActor, float, float]:
-    """G(s, tau) fitted to normalised (state, action) pairs: Huber quantile regression, tau ~ U per sample."""
+            features: int, kappa: float, lr: float, seed: int) -> tuple[OnePassBehavior, float, float]:
+    """G(s, tau) fitted to normalised (state, action) pairs: Huber quantile regression, tau ~ U per sample
+    (the loss averaged over every element, as in the figures committed; the learner option sums over the
+    action dimensions)."""
     torch.manual_seed(seed)
     s = torch.as_tensor(states, dtype=torch.float32)
     a = torch.as_tensor(np.clip(actions, -1.0, 1.0), dtype=torch.float32)
-    actor = IQNActor(s.shape[1], a.shape[1], hidden, features)
+    model = OnePassBehavior(s.shape[1], a.shape[1], hidden, features, kappa=kappa)
+    actor = model.actor
     opt = torch.optim.Adam(actor.parameters(), lr=lr)
     g = torch.Generator().manual_seed(seed)
     t0, window = time.perf_counter(), []
@@ -61,14 +65,15 @@ def fit_iqn(states: np.ndarray, actions: np.ndarray, steps: int, batch: int, hid
         loss.backward()
         opt.step()
         window = (window + [float(loss.detach())])[-100:]
-    return actor.eval(), statistics.fmean(window), time.perf_counter() - t0
+    return model.eval(), statistics.fmean(window), time.perf_counter() - t0
 
 
 class IQNActing:
-    """`act_batch` / `act` as CuGROPolicy has them, with the candidates drawn from per-task IQN actors."""
+    """`act_batch` / `act` as CuGROPolicy has them, with the candidates drawn from per-task one-pass models
+    (core.acting.select_actions, the learner's own SfBC selection, given the model instead of the ODE)."""
 
-    def __init__(self, policy: CuGROPolicy, actors: dict[int, IQNActor], seed: int = 0):
-        self.policy, self.actors = policy, actors
+    def __init__(self, policy: CuGROPolicy, models: dict[int, OnePassBehavior], seed: int = 0):
+        self.policy, self.models = policy, models
         self.learner = policy.learner
         self.generator = torch.Generator().manual_seed(seed)
 
@@ -80,13 +85,8 @@ class IQNActing:
         learner, acting = self.learner, self.policy.acting
         frame, k = learner.frame, int(task_index)
         s = torch.as_tensor(frame.state_norm(k).normalize(np.asarray(obs, dtype=np.float64)), dtype=torch.float32)
-        b, m, act_dim = s.shape[0], acting.num_candidates, learner.action_dim
-        s_rep = s.repeat_interleave(m, dim=0)
-        tau = torch.rand(b * m, act_dim, generator=self.generator)
-        candidates = self.actors[k](s_rep, tau)                                     # one forward pass
-        q = learner.critic(s_rep, candidates, k).reshape(b, m)
-        chosen = choose(q, candidates.reshape(b, m, act_dim), acting.alpha, acting.num_selected, deterministic,
-                        self.generator)
+        chosen = select_actions(self.models[k], lambda st, ac: learner.critic(st, ac, k), s, acting.num_candidates,
+                                acting.alpha, acting.num_selected, deterministic, generator=self.generator)
         raw = frame.action_norm(k).denormalize(chosen.numpy().astype(np.float64))
         rec = learner.records[k]
         return np.clip(raw, rec.action_low, rec.action_high)
