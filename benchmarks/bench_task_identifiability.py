@@ -9,7 +9,7 @@ the two models see the same information and should score alike; where the tasks'
 mu(a | s) of the union averages actions that disagree. This trains an MLP classifier p(k | s) (and
 p(k | s, a) for reference) on 80% of the tasks' real rows and prints its held-out accuracy per task,
 beside chance. Each task's observations are standardised with the union's statistics, as the
-`global` policy frame does. One torch thread; about a minute per family.
+`global` policy frame does. One torch thread; about 90 s per family here.
 """
 
 from __future__ import annotations
