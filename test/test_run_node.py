@@ -244,3 +244,28 @@ def test_a_sigint_handled_inside_a_finalizer_stops_the_node_without_a_traceback(
                           start_new_session=True)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, (proc.returncode, proc.stderr[-2000:])
     assert "finalizer done" in proc.stdout and "returned 0" in proc.stdout
+
+
+def test_the_ignored_sigint_report_stays_hidden_after_the_switch_and_other_reports_pass(monkeypatch):
+    # CPython reports a SIGINT tripped just before SIG_IGN when the main thread next checks signals, which
+    # can be after signal.signal() returned (the C handler ran on another thread, descheduled under load):
+    # the burst test printed "OSError: Signal 2 ignored due to race condition" from inside destroy_node.
+    import sys
+    import types
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", seen.append)
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        common._ignore_sigint()
+        common._ignore_sigint()                 # run_node switches twice; the filter is not stacked
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        race = types.SimpleNamespace(exc_value=OSError("Signal 2 ignored due to race condition"))
+        other = types.SimpleNamespace(exc_value=OSError("Signal 15 ignored due to race condition"))
+        failure = types.SimpleNamespace(exc_value=RuntimeError("a finalizer failed"))
+        for unraisable in (race, other, failure):
+            sys.unraisablehook(unraisable)
+        assert seen == [other, failure]
+        assert sys.unraisablehook.hook == seen.append
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -352,20 +352,27 @@ def _ignore_sigint() -> None:
     """SIG_IGN from here on: Python's finalisation resets a Python-level handler to SIG_DFL (a SIGINT
     then would kill the exiting process, exit -2) but leaves an ignored signal ignored.
 
-    A SIGINT that arrived just before the switch is reported by signal.signal() itself as "Signal 2
-    ignored due to race condition" (an unraisable OSError): ignoring it is what we want, so it is not shown.
+    A SIGINT that arrived just before the switch is reported by CPython as "Signal 2 ignored due to race
+    condition" (an unraisable OSError): ignoring it is what we want, so it is not shown. The report can
+    come well after signal.signal() returns (the C handler ran on another thread, and the main thread
+    checks at its next bytecode: inside destroy_node, once in a test run), so the filter stays installed.
     """
     if threading.current_thread() is not threading.main_thread():
         return
-    hook = sys.unraisablehook
+    if not isinstance(sys.unraisablehook, _HideIgnoredSigint):
+        sys.unraisablehook = _HideIgnoredSigint(sys.unraisablehook)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-    def quiet(unraisable):
-        if not (isinstance(unraisable.exc_value, OSError) and "race condition" in str(unraisable.exc_value)):
-            hook(unraisable)
 
-    sys.unraisablehook = quiet
-    try:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-    finally:
-        sys.unraisablehook = hook
+class _HideIgnoredSigint:
+    """sys.unraisablehook that drops CPython's report of a SIGINT it ignored and passes on everything else."""
+
+    MESSAGE = f"Signal {int(signal.SIGINT)} ignored due to race condition"
+
+    def __init__(self, hook: Callable[[Any], object]):
+        self.hook = hook
+
+    def __call__(self, unraisable: Any) -> None:
+        if not (isinstance(unraisable.exc_value, OSError) and str(unraisable.exc_value) == self.MESSAGE):
+            self.hook(unraisable)
 
