@@ -55,9 +55,9 @@ acting:
   num_candidates: 32
   alpha: 100.0
   num_selected: 4
-precision:                    # fp32: measured on this project's AVX2-only CPU host, bf16 ran 46x slower (no
-  state: fp32                 # bf16 matrix units; benchmarks/bench_training.py). `auto` picks bf16 where the
-  behavior: fp32              # CPU has AMX / AVX512-BF16 or the GPU supports it.
+precision:                    # fp32: on an AVX2-only host bf16 ran 10x slower (emulated), on an AVX512-BF16
+  state: fp32                 # host 1.4x faster (docs/learner.md, "Precision"); every committed result is fp32
+  behavior: fp32              # and bf16's effect on quality is unmeasured. `auto` picks bf16 where it is native.
   critic: fp32
   generation: fp32
   relabel: fp32
