@@ -285,3 +285,39 @@ def test_one_pass_acting_is_a_learner_option_that_survives_a_checkpoint(datasets
     assert np.all(np.isfinite(policy.act_batch(obs, 1)))
     with pytest.raises(ConfigError, match="acting.candidates.*one_pass.enabled"):
         load_config("test", {"acting.candidates": "iqn"})
+
+
+def test_weight_averaging_leaves_the_average_of_the_iterates_and_off_leaves_the_last():
+    from cugro_ros.core.cugro.loops import fit
+    from cugro_ros.core.progress import ProgressLog
+
+    # A weight pulled toward 0 by a noisy gradient: the last iterate wanders with the noise, an
+    # average of many iterates sits closer to the optimum (RMS over 16 noise seeds).
+    def run(ema, seed):
+        w = torch.nn.Parameter(torch.tensor([3.0]))
+        g = torch.Generator().manual_seed(seed)
+
+        def step():
+            return ((w - torch.randn(1, generator=g)) ** 2).sum(), 1
+        fit(step, [w], 1000, 0.05, 0.0, "toy", ProgressLog(enabled=False), ema=ema)
+        return float(w.detach())
+
+    last = np.sqrt(np.mean([run(0.0, s) ** 2 for s in range(16)]))
+    averaged = np.sqrt(np.mean([run(0.99, s) ** 2 for s in range(16)]))
+    assert averaged < last / 2, (averaged, last)
+    # The average starts from the first weights: with few steps it still remembers them.
+    w = torch.nn.Parameter(torch.tensor([3.0]))
+    fit(lambda: (((w - 0.0) ** 2).sum(), 1), [w], 5, 0.5, 0.0, "toy", ProgressLog(enabled=False), ema=0.99)
+    assert float(w.detach()) > 2.5
+
+
+def test_behavior_weight_averaging_is_a_setting_that_changes_the_weights(datasets):
+    from cugro_ros.core.cugro.config import ConfigError
+
+    plain = _run("cugro", datasets, n=1)
+    averaged = _run("cugro", datasets, n=1, overrides={"behavior.ema": 0.9})
+    a = dict(plain.behavior.named_parameters())
+    b = dict(averaged.behavior.named_parameters())
+    assert any(not torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ConfigError, match="behavior.ema"):
+        load_config("test", {"behavior.ema": 1.0})

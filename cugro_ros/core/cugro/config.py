@@ -62,6 +62,10 @@ class GenerativeConfig:
     steps: int = 1000            # gradient steps per task when `epochs` is null
     epochs: float | None = None  # paper: 600 passes over real + pseudo data (overrides `steps`)
     grad_clip: float = 1.0       # reference clips the gradient norm at 1.0; 0 = off
+    # ours (not in the paper or the reference code): the phase ends with an exponential moving average
+    # of the weights, w_ema <- ema * w_ema + (1 - ema) * w after each step, started from the phase's
+    # first weights; 0 = off (the last iterate, as the paper). docs/learner.md, "Weight averaging".
+    ema: float = 0.0
     train_on_final_task: bool = True  # state model only: False skips it on a sequence's known last task
     # behavior model only: True learns mu(a | s, k), the task's one-hot beside the state (not the paper's
     # mu(a | s)); pseudo actions of old task k and acting on task k condition on k. docs/learner.md.
@@ -253,6 +257,7 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
         _check(g.steps >= 0, source, f"{name}.steps", "must be >= 0")
         _check(g.epochs is None or g.epochs > 0, source, f"{name}.epochs", "must be > 0 or null")
         _check(g.grad_clip >= 0, source, f"{name}.grad_clip", "must be >= 0 (0 = off)")
+        _check(0 <= g.ema < 1, source, f"{name}.ema", "must be in [0, 1) (0 = off)")
     _check(not c.state.task_conditioned, source, "state.task_conditioned",
            "is a behavior-model option (the state model is always conditioned on the task)")
     k = c.critic

@@ -349,7 +349,7 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         model.train()
         fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(first), plan.global_batch), plan.lr,
                  c.grad_clip, f"[{self.method.name} task {position}] {label}", self.log, self.config.log_every,
-                 dist=d, tag=f"task_{position:02d}/{label.replace(' ', '_')}")
+                 dist=d, tag=f"task_{position:02d}/{label.replace(' ', '_')}", ema=getattr(c, "ema", 0.0))
         model.eval()
         return fs
 

@@ -128,8 +128,12 @@ StepFn = Callable[[], tuple[Tensor, int]]
 
 def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: float, grad_clip: float,
         desc: str, log: ProgressLog, log_every: int = 50, dist: DistContext | None = None,
-        tag: str | None = None) -> FitStats:
+        tag: str | None = None, ema: float = 0.0) -> FitStats:
     """`steps` Adam steps; `step_fn()` draws its batch (from its `IndexSampler`s) and returns (loss, rows).
+
+    `ema` > 0: keep w_ema <- ema * w_ema + (1 - ema) * w after every step (from the first weights) and
+    leave the parameters at w_ema when done, the average of the last ~1 / (1 - ema) iterates rather
+    than the last one. Every rank holds the same weights, so every rank holds the same average.
 
     `dist`: the job's ranks (data-parallel): `rows` are this rank's, every rank computes as many.
     `tag`: the TensorBoard tag prefix of the windowed loss (`<tag>/loss`, step = optimiser step).
@@ -140,6 +144,7 @@ def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: f
     if steps <= 0:
         return stats
     optimizer = torch.optim.Adam(params, lr=lr)
+    average = [p.detach().clone() for p in params] if ema > 0 else None
     window, window_n = 0.0, 0
     start = time.perf_counter()
     with log.bar(steps, desc) as bar:
@@ -151,6 +156,9 @@ def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: f
             if grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(params, max_norm=grad_clip)
             optimizer.step()
+            if average is not None:
+                with torch.no_grad():
+                    torch._foreach_lerp_(average, [p.detach() for p in params], 1.0 - ema)
             window += float(loss.detach())
             window_n += 1
             stats.samples += rows * world
@@ -164,6 +172,10 @@ def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: f
                 bar.set_postfix(loss=f"{mean:.4f}", refresh=False)
                 bar.update(window_n)
                 window, window_n = 0.0, 0
+    if average is not None:
+        with torch.no_grad():
+            for p, a in zip(params, average, strict=True):
+                p.copy_(a)
     stats.steps = steps
     stats.seconds = time.perf_counter() - start
     stats.final_loss = stats.losses[-1]
