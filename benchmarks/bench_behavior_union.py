@@ -18,9 +18,11 @@ acting sampler, episodes and seeds. Each variant starts from the same seed. One 
     python benchmarks/bench_behavior_union.py runs/bench/cpu/oracle/task_02 --swap runs/bench/cpu/finetune/task_02
 
 `--swap OTHER` trains nothing: it scores task K with the four pairings of the two checkpoints' behavior
-models and critics (both must know task K and share the policy frame), which tells whether a
-method's weak score on task K comes from its behavior model or from its critic; `--task J` scores an
-older task J instead (where a method forgot it).
+models and critics (both must know task K), which tells whether a method's weak score on task K comes
+from its behavior model or from its critic; `--task J` scores an older task J instead (where a method
+forgot it). OTHER may be an earlier checkpoint of the same run (`task_01` beside `task_02`: which
+model lost task 1 when task 2 was learned); where the two global policy frames differ, OTHER's models
+are queried through raw units.
 """
 
 from __future__ import annotations
@@ -93,15 +95,62 @@ def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: i
                   f"({time.perf_counter() - start:.0f} s)", flush=True)
 
 
+class Reframed(torch.nn.Module):
+    """A behavior model or critic of checkpoint `src` queried in the policy frame of `dst` (the acting
+    checkpoint): states and actions go through raw units, so two checkpoints whose global frames differ
+    (an older and a newer task's) can be paired. The identity where the frames are equal."""
+
+    def __init__(self, model: torch.nn.Module, src: CuGROPolicy, dst: CuGROPolicy, task: int):
+        super().__init__()
+        self.model, self.src, self.dst, self.task = model, src.learner.frame, dst.learner.frame, task
+        self.same = src.learner.frame.to_dict() == dst.learner.frame.to_dict()
+
+    def _states(self, s: torch.Tensor) -> torch.Tensor:
+        raw = self.dst.state_norm(self.task).denormalize(s.double().numpy())
+        return torch.as_tensor(self.src.state_norm(self.task).normalize(raw), dtype=s.dtype)
+
+    def _actions(self, a: torch.Tensor, into_src: bool) -> torch.Tensor:
+        frm, to = (self.dst, self.src) if into_src else (self.src, self.dst)
+        raw = frm.action_norm(self.task).denormalize(a.double().numpy())
+        return torch.as_tensor(to.action_norm(self.task).normalize(raw), dtype=a.dtype)
+
+    # the behavior model's acting interface (cugro_ros.core.acting.select_actions)
+    @property
+    def state_dim(self) -> int:
+        return self.model.state_dim
+
+    @property
+    def task_conditioned(self) -> bool:
+        return self.model.task_conditioned
+
+    def sample(self, states_norm: torch.Tensor, **kw) -> torch.Tensor:
+        if self.same:
+            return self.model.sample(states_norm, **kw)
+        return self._actions(self.model.sample(self._states(states_norm), **kw), into_src=False)
+
+    # the critic's interface
+    @property
+    def num_heads(self) -> int:
+        return self.model.num_heads
+
+    def forward(self, states: torch.Tensor, actions: torch.Tensor, head: int) -> torch.Tensor:
+        if self.same:
+            return self.model(states, actions, head)
+        return self.model(self._states(states), self._actions(actions, into_src=True), head)
+
+
 def swap(first: pathlib.Path, second: pathlib.Path, episodes: int, task: int | None = None) -> None:
     a, b = CuGROPolicy.from_checkpoint(first), CuGROPolicy.from_checkpoint(second)
     k = a.num_tasks - 1 if task is None else task
     if not 0 <= k < a.num_tasks:
         raise SystemExit(f"{first}: knows tasks 0..{a.num_tasks - 1}, not task {k}")
-    if b.num_tasks <= k or a.learner.frame.to_dict() != b.learner.frame.to_dict():
-        raise SystemExit(f"{second}: must know task {k} and share {first}'s policy frame")
+    if b.num_tasks <= k or a.tasks[k].to_dict() != b.tasks[k].to_dict():
+        raise SystemExit(f"{second}: must know task {k} ({a.tasks[k]}) as {first} does")
     seed = a.learner.config.evaluation.seed
-    models = {name: (p.learner.behavior, p.learner.critic) for name, p in ((first, a), (second, b))}
+    models = {name: (Reframed(p.learner.behavior, p, a, k), Reframed(p.learner.critic, p, a, k))
+              for name, p in ((first, a), (second, b))}
+    if a.learner.frame.to_dict() != b.learner.frame.to_dict():
+        print(f"(the policy frames differ: {second}'s models are queried through raw units)", flush=True)
     for beh_name in models:
         for critic_name in models:   # acting goes through `a` (its frame and records), with the pair swapped in
             a.learner.behavior, a.learner.critic = models[beh_name][0], models[critic_name][1]
