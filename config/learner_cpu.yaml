@@ -23,6 +23,10 @@ behavior:
   # tasks apart, and an unconditioned model of the union learned each new task poorly at this budget
   # (docs/learner.md, "Task-conditioned behavior model"). `paper` keeps the paper's mu(a | s).
   task_conditioned: true
+  # The last iterate, as the paper. An average of the weights (0.999, ours) cut the replayed task's drift
+  # and kept HalfCheetah task 1 better over 3 seeds, but left the final average level (-0.005, 95 %
+  # [-0.072, +0.062]): docs/learner.md, "Weight averaging".
+  ema: 0.0
 state:
   net: {widths: [256, 128, 64], embed_dim: 64, fourier_features: 64, fourier_scale: 30.0}
   lr: 3.0e-4
