@@ -149,7 +149,7 @@ def swap(first: pathlib.Path, second: pathlib.Path, episodes: int, task: int | N
     seed = a.learner.config.evaluation.seed
     models = {name: (Reframed(p.learner.behavior, p, a, k), Reframed(p.learner.critic, p, a, k))
               for name, p in ((first, a), (second, b))}
-    if a.learner.frame.to_dict() != b.learner.frame.to_dict():
+    if not models[second][0].same:
         print(f"(the policy frames differ: {second}'s models are queried through raw units)", flush=True)
     for beh_name in models:
         for critic_name in models:   # acting goes through `a` (its frame and records), with the pair swapped in

@@ -158,7 +158,7 @@ def fit(step_fn: StepFn, params: Iterable[torch.nn.Parameter], steps: int, lr: f
             optimizer.step()
             if average is not None:
                 with torch.no_grad():
-                    torch._foreach_lerp_(average, [p.detach() for p in params], 1.0 - ema)
+                    torch._foreach_lerp_(average, params, 1.0 - ema)
             window += float(loss.detach())
             window_n += 1
             stats.samples += rows * world
