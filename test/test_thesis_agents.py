@@ -282,3 +282,20 @@ def test_a_study_writes_its_numbers_and_plots_and_resumes(tmp_path, capsys):
     assert cugro_main(args) == 0                               # everything done: resumes without training
     assert "2 done, 0 to run" in capsys.readouterr().out
     assert cugro_main(["pump-turbine", "study", "algorithms", "--out", str(out), "--only", "D9.9"]) == 2
+
+
+def test_the_learning_rate_grid_is_laid_out_by_actor_and_critic_rate():
+    from cugro_ros.runs.pump_turbine_studies import learning_rate_grid
+
+    def cell(a, c, best):
+        return {"agent": "ppo", "overrides": {"actor_lr": a, "critic_lr": c},
+                "summary": {"best_average": {"mean": best}}}
+
+    doc = {"experiments": {"C2.1": cell(1e-5, 1e-5, -170.0), "C2.2": cell(1e-5, 1e-4, -160.0),
+                           "C2.7": cell(1e-4, 1e-4, 25.0), "D2.1": {"agent": "dqn", "overrides": {"lr": 0.1},
+                                                                    "summary": {"best_average": {"mean": 1.0}}}}}
+    actor, critic, best = learning_rate_grid(doc)
+    assert actor == [1e-5, 1e-4] and critic == [1e-5, 1e-4]
+    assert best[0, 0] == -170.0 and best[0, 1] == -160.0 and best[1, 1] == 25.0 and np.isnan(best[1, 0])
+    del doc["experiments"]["C2.7"]
+    assert learning_rate_grid(doc) is None                      # one actor rate: no grid to draw

@@ -315,7 +315,45 @@ def plot_study(document: dict[str, Any], out: Path) -> list[Path]:
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)
+    grid = learning_rate_grid(document)
+    if grid is not None:   # Fig. 27: the best average over the actor and critic learning rates
+        actor, critic, best = grid
+        fig, ax = plt.subplots(figsize=(5.2, 4.2))
+        image = ax.imshow(best, origin="lower", cmap="viridis")
+        ax.set_xticks(range(len(critic)), [f"{c:g}" for c in critic])
+        ax.set_yticks(range(len(actor)), [f"{a:g}" for a in actor])
+        for (i, j), value in np.ndenumerate(best):
+            if np.isfinite(value):
+                ax.text(j, i, f"{value:.0f}", ha="center", va="center", fontsize=7,
+                        color="k" if image.norm(value) > 0.6 else "w")
+        if actor == critic:
+            ax.plot([0, len(actor) - 1], [0, len(actor) - 1], "r-", lw=0.8, label="equal rates")
+        ax.set_xlabel("critic learning rate")
+        ax.set_ylabel("actor learning rate")
+        ax.set_title("best 15-episode average, mean over seeds", fontsize=9)
+        fig.colorbar(image, ax=ax)
+        fig.tight_layout()
+        path = out / f"{document['study']}_lr_grid.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
     return paths
+
+
+def learning_rate_grid(document: dict[str, Any]) -> tuple[list[float], list[float], np.ndarray] | None:
+    """The PPO experiments that vary both learning rates (Table 13) as (actor rates, critic rates, best
+    average mean over seeds, NaN where a cell was not run); None unless at least two of each were run."""
+    cells = {(e["overrides"]["actor_lr"], e["overrides"]["critic_lr"]): e["summary"]["best_average"]["mean"]
+             for e in document["experiments"].values()
+             if e["agent"] == "ppo" and {"actor_lr", "critic_lr"} <= set(e["overrides"])}
+    actor = sorted({a for a, _ in cells})
+    critic = sorted({c for _, c in cells})
+    if len(actor) < 2 or len(critic) < 2:
+        return None
+    best = np.full((len(actor), len(critic)), np.nan)
+    for (a, c), value in cells.items():
+        best[actor.index(a), critic.index(c)] = np.nan if value is None else value
+    return actor, critic, best
 
 
 def markdown_table(document: dict[str, Any]) -> str:
