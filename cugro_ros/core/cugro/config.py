@@ -66,6 +66,10 @@ class GenerativeConfig:
     # of the weights, w_ema <- ema * w_ema + (1 - ema) * w after each step, started from the phase's
     # first weights; 0 = off (the last iterate, as the paper). docs/learner.md, "Weight averaging".
     ema: float = 0.0
+    # ours: replayed rows regress the frozen previous model's noise prediction at the same (x_t, t) instead
+    # of the noise drawn for them (real rows keep the paper's target); docs/learner.md, "Distilling the
+    # replayed rows". False = the paper.
+    distill: bool = False
     train_on_final_task: bool = True  # state model only: False skips it on a sequence's known last task
     # behavior model only: True learns mu(a | s, k), the task's one-hot beside the state (not the paper's
     # mu(a | s)); pseudo actions of old task k and acting on task k condition on k. docs/learner.md.

@@ -63,6 +63,7 @@ from cugro_ros.core.cugro.records import (
 )
 from cugro_ros.core.cugro.replay import ReplayGeneration, to_numpy
 from cugro_ros.core.cugro.returns import ReturnStats, episode_cuts, monte_carlo_returns, planned_returns
+from cugro_ros.core.cugro.teacher import TeacherTargets, frame_map, frozen_copy
 from cugro_ros.core.data import Dataset
 from cugro_ros.core.diffusion.models import BehaviorModel, StateModel
 from cugro_ros.core.diffusion.schedule import VPSchedule
@@ -328,10 +329,11 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         return int(task) if self.behavior.task_conditioned else None
 
     def _fit_model(self, model, c, phase: str, label: str, data: tuple[torch.Tensor, ...], position: int,
-                   precision: str | None = None):
+                   precision: str | None = None, teacher: TeacherTargets | None = None):
         """Train `model.loss(*data)` (state model: states, task ids; behavior and one-pass model: states,
         actions[, task ids]) with rank-sharded batches, seeded noise and DDP when distributed, in the
-        precision of `precision` (default: `phase`); returns the fit statistics."""
+        precision of `precision` (default: `phase`), the replayed rows on `teacher`'s targets if given;
+        returns the fit statistics."""
         first = data[0]
         d = self.dist
         plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, f"{phase}.batch_size")
@@ -343,7 +345,8 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         def step():
             idx = sampler.next().to(self.device)
             with self._precision(precision or phase):   # the backward pass runs outside: fp32 weights and Adam
-                loss = run(lambda m: m.loss(*(x[idx] for x in data), generator=gen, shard=d.shard))
+                extra = {} if teacher is None else {"target": teacher.for_rows(idx)}
+                loss = run(lambda m: m.loss(*(x[idx] for x in data), generator=gen, shard=d.shard, **extra))
             return loss, len(idx)
 
         model.train()
@@ -365,9 +368,14 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
                 tasks.append(replay["heads"][rows])
         x = self._tensor(np.concatenate(parts))
         ids = self._tensor(np.concatenate(tasks), np.int64)
-        fs = self._fit_model(self.state_model, c, "state", "state model", (x, ids), position)
+        teacher = None
+        if c.distill and len(parts) > 1:   # ours: per-task frames never move, so the map is the identity
+            net = frozen_copy(self.state_model.net)
+            teacher = TeacherTargets(net, ids != position, self.state_model.task_condition(ids),
+                                     torch.ones_like(x), torch.zeros_like(x))
+        fs = self._fit_model(self.state_model, c, "state", "state model", (x, ids), position, teacher=teacher)
         self.state_model_tasks = position + 1
-        stats.update(rows=int(len(x)), state_fit=fs.to_dict())
+        stats.update(rows=int(len(x)), state_fit=fs.to_dict(), distilled_rows=teacher.rows if teacher else 0)
 
     def _policy_rows(self, dataset: Dataset, progress: TaskProgress) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Real rows of the current task + replayed rows, raw, with their task ids."""
@@ -388,12 +396,35 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         data = (self._tensor(s_norm), self._tensor(a_norm))
         if self.behavior.task_conditioned:
             data += (self._tensor(tasks, np.int64),)
-        fs = self._fit_model(self.behavior, c, "behavior", "behavior model", data, position)
-        stats.update(rows=int(len(data[0])), real_rows=int(len(dataset)), behavior_fit=fs.to_dict())
+        teacher = None
+        if c.distill and progress.replay and self.method.state_source in ("generated", "noise"):
+            teacher = self._behavior_teacher(s_raw, tasks, position, progress)
+        fs = self._fit_model(self.behavior, c, "behavior", "behavior model", data, position, teacher=teacher)
+        stats.update(rows=int(len(data[0])), real_rows=int(len(dataset)), behavior_fit=fs.to_dict(),
+                     distilled_rows=teacher.rows if teacher else 0)
         if self.one_pass is not None:   # ours: the same rows, the one-pass model (core/cugro/one_pass.py)
             fo = self._fit_model(self.one_pass, self.config.one_pass, "one_pass", "one-pass model", data, position,
                                  precision="behavior")
             stats.update(one_pass_fit=fo.to_dict())
+
+    def _behavior_teacher(self, s_raw: np.ndarray, tasks: np.ndarray, position: int,
+                          progress: TaskProgress) -> TeacherTargets:
+        """The behaviour model as it was before this task (its weights are untouched until this phase) as the
+        teacher of the replayed rows, each seen through the frame it was trained in (`progress.old_frame`)."""
+        old = PolicyFrame.from_dict(progress.old_frame, self.records)
+        action_dim = self.action_dim
+        s_old = np.zeros_like(s_raw, dtype=np.float64)
+        scale, offset = np.ones((len(s_raw), action_dim)), np.zeros((len(s_raw), action_dim))
+        pseudo = tasks != position
+        for k in np.unique(tasks[pseudo]):
+            rows = tasks == k
+            s_old[rows] = old.state_norm(int(k)).normalize(s_raw[rows])
+            scale[rows], offset[rows] = frame_map(self.frame.action_norm(int(k)), old.action_norm(int(k)),
+                                                  action_dim)
+        ids = self._tensor(tasks, np.int64) if self.behavior.task_conditioned else None
+        cond = self.behavior.condition(self._tensor(s_old), ids)
+        return TeacherTargets(frozen_copy(self.behavior.net), self._tensor(pseudo, np.bool_), cond,
+                              self._tensor(scale), self._tensor(offset))
 
     def _train_critic(self, dataset: Dataset, progress: TaskProgress, stats: dict[str, Any]) -> None:
         c, position, seed = self.config.critic, progress.position, self.config.seed

@@ -7,16 +7,23 @@ The squared error is SUMMED over data dimensions and AVERAGED over the batch, as
 (`torch.mean(torch.sum((score * std + z) ** 2, dim=1))` in score_sde / SfBC / CuGRO, whose network output
 divided by sigma is the score, i.e. -eps). So a network that outputs zeros has loss ~ data_dim, and the
 loss scale (hence the useful learning rate) matches the reference's.
+
+`target(x_t, t, alpha_t, z)` replaces the regression target z row by row (ours: `distill`, the frozen
+previous model's noise prediction on replayed rows; docs/learner.md, "Distilling the replayed rows").
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from cugro_ros.core.diffusion.schedule import VPSchedule
+
+# target(x_t, t, alpha_t, z) -> the rows' regression targets (N, data_dim)
+NoiseTarget = Callable[[Tensor, Tensor, Tensor, Tensor], Tensor]
 
 
 def noise_prediction_loss(
@@ -26,6 +33,7 @@ def noise_prediction_loss(
     cond: Tensor | None,
     generator: torch.Generator | None = None,
     shard: tuple[int, int] = (0, 1),
+    target: NoiseTarget | None = None,
 ) -> Tensor:
     """The scalar DSM loss of `model(x_t, t, cond) -> eps` on the clean batch x0 (N, data_dim).
 
@@ -45,4 +53,6 @@ def noise_prediction_loss(
     alpha_t, sigma_t = schedule.alpha(t)[:, None], schedule.sigma(t)[:, None]
     x_t = alpha_t * x0 + sigma_t * z                       # x_t = alpha_t x_0 + sigma_t z
     eps = model(x_t, t, cond)
+    if target is not None:
+        z = target(x_t, t, alpha_t, z)
     return ((eps - z) ** 2).sum(dim=1).mean()              # mean_batch sum_dims ||eps - z||^2

@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from cugro_ros.core.diffusion.loss import noise_prediction_loss
+from cugro_ros.core.diffusion.loss import NoiseTarget, noise_prediction_loss
 from cugro_ros.core.diffusion.networks import DenseUNet, DenseUNetConfig
 from cugro_ros.core.diffusion.samplers import DEFAULT_SOLVER, DEFAULT_STEPS, Solver, sample
 from cugro_ros.core.diffusion.schedule import VPSchedule
@@ -89,14 +89,16 @@ class BehaviorModel(nn.Module):
             raise ValueError(f"BehaviorModel: {name} must be (N, {dim}), got {tuple(x.shape)}")
 
     def loss(self, states: Tensor, actions: Tensor, task_ids: Tensor | None = None,
-             generator: torch.Generator | None = None, shard: tuple[int, int] = (0, 1)) -> Tensor:
-        """DSM loss on this batch; `shard` = (rank, world_size) of a data-parallel global batch (see loss.py)."""
+             generator: torch.Generator | None = None, shard: tuple[int, int] = (0, 1),
+             target: NoiseTarget | None = None) -> Tensor:
+        """DSM loss on this batch; `shard` = (rank, world_size) of a data-parallel global batch, `target` a
+        replacement of the regression target (see loss.py)."""
         self._check("states", states, self.state_dim)
         self._check("actions", actions, self.action_dim)
         if states.shape[0] != actions.shape[0]:
             raise ValueError(f"BehaviorModel.loss: {states.shape[0]} states but {actions.shape[0]} actions")
         return noise_prediction_loss(self.net, self.schedule, actions, self.condition(states, task_ids),
-                                     generator, shard)
+                                     generator, shard, target)
 
     def sample(self, states: Tensor, steps: int = DEFAULT_STEPS, solver: str | Solver = DEFAULT_SOLVER,
                generator: torch.Generator | None = None, num_per_state: int = 1, clip: bool = True,
@@ -132,14 +134,15 @@ class StateModel(nn.Module):
         return one_hot_tasks(ids, self.num_task_slots, ids.numel(), self.net.out.weight, "StateModel")
 
     def loss(self, states: Tensor, task_ids: Tensor, generator: torch.Generator | None = None,
-             shard: tuple[int, int] = (0, 1)) -> Tensor:
-        """DSM loss on this batch; `shard` = (rank, world_size) of a data-parallel global batch (see loss.py)."""
+             shard: tuple[int, int] = (0, 1), target: NoiseTarget | None = None) -> Tensor:
+        """DSM loss on this batch; `shard` = (rank, world_size) of a data-parallel global batch, `target` a
+        replacement of the regression target (see loss.py)."""
         if states.ndim != 2 or states.shape[1] != self.state_dim:
             raise ValueError(f"StateModel: states must be (N, {self.state_dim}), got {tuple(states.shape)}")
         cond = self.task_condition(task_ids)
         if cond.shape[0] != states.shape[0]:
             raise ValueError(f"StateModel.loss: {states.shape[0]} states but {cond.shape[0]} task ids")
-        return noise_prediction_loss(self.net, self.schedule, states, cond, generator, shard)
+        return noise_prediction_loss(self.net, self.schedule, states, cond, generator, shard, target)
 
     def sample(self, task_id: int, n: int, steps: int = 100, solver: str | Solver = "dpm_solver_3",
                generator: torch.Generator | None = None, clip: bool = True) -> Tensor:
