@@ -203,6 +203,11 @@ def test_a_baseline_resumes_under_replay_and_state_settings_it_never_reads():
     assert "state.steps" in incompatibility("run", "cugro", base, "cugro", moved)
     noise = incompatibility("run", "noise", base, "noise", moved)
     assert "replay.steps" in noise and "state.steps" not in noise
+    distilled = load_config("test", {"behavior.distill": True}).to_dict()   # acts on generated rows only
+    for method in ("finetune", "oracle", "multitask"):
+        assert incompatibility("run", method, base, method, distilled) is None, method
+    for method in ("cugro", "noise"):
+        assert "behavior.distill" in incompatibility("run", method, base, method, distilled), method
     critic = load_config("test", {"critic.steps": 3}).to_dict()    # what a baseline does read still counts
     assert "critic.steps" in incompatibility("run", "finetune", base, "finetune", critic)
 

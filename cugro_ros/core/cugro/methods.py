@@ -72,10 +72,11 @@ class Method:
     def unused_config(self) -> tuple[str, ...]:
         """Config sections this method never reads: changing them does not change what it learns, so a
         run may resume its checkpoints under other values (a baseline is not retrained because the
-        replay sampler's steps moved). Noise replay still draws pseudo actions with `replay.*`."""
+        replay sampler's steps moved). Noise replay still draws pseudo actions with `replay.*`; `distill`
+        acts on generated rows only."""
         unused = () if self.needs_state_model else ("state",)
         if self.state_source in (None, "real"):
-            unused += ("replay",)
+            unused += ("replay", "behavior.distill", "state.distill")
         return unused
 
 
