@@ -143,3 +143,15 @@ def test_a_comparison_pairs_runs_by_label_and_matches_the_finetune_margin(tmp_pa
     assert "2 paired run(s); unpaired, left out: c" in capsys.readouterr().out
     assert json.loads((tmp_path / "cmp.json").read_text())["format"] == "cugro-comparison"
     assert cugro_main(["results-compare", str(tmp_path / "missing"), str(tmp_path / "variant.json")]) == 2
+
+
+def test_the_budget_line_names_our_options_only_where_they_are_on():
+    from cugro_ros.core.evaluation.aggregate import _budget
+
+    base = {"behavior": {"epochs": 48.0, "steps": 1000, "ema": 0.0, "distill": False, "task_conditioned": True},
+            "state": {"steps": 3000, "distill": False}, "critic": {"steps": 4000}, "replay": {"steps": 25}}
+    assert _budget(base) == {"behavior.epochs": 48, "state.steps": 3000, "critic.steps": 4000, "replay.steps": 25,
+                             "behavior.task_conditioned": True}
+    on = {**base, "behavior": {**base["behavior"], "distill": True, "ema": 0.999}}
+    assert _budget(on)["behavior.distill"] is True and _budget(on)["behavior.ema"] == 0.999
+    assert "state.distill" not in _budget(on)
