@@ -324,7 +324,7 @@ def plot_study(document: dict[str, Any], out: Path) -> list[Path]:
         ax.set_yticks(range(len(actor)), [f"{a:g}" for a in actor])
         for (i, j), value in np.ndenumerate(best):
             if np.isfinite(value):
-                ax.text(j, i, f"{value:.0f}", ha="center", va="center", fontsize=7,
+                ax.text(j, i, f"{round(value):d}", ha="center", va="center", fontsize=7,
                         color="k" if image.norm(value) > 0.6 else "w")
         if actor == critic:
             ax.plot([0, len(actor) - 1], [0, len(actor) - 1], "r-", lw=0.8, label="equal rates")
