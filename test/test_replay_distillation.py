@@ -74,7 +74,7 @@ def test_a_student_equal_to_its_teacher_has_no_loss_on_replayed_rows():
     none = TeacherTargets(teacher_net, torch.zeros(64, dtype=torch.bool), model.condition(states, None), ones, zeros)
     plain = model.loss(states, actions, generator=torch.Generator().manual_seed(1))
     same = model.loss(states, actions, generator=torch.Generator().manual_seed(1), target=none.for_rows(idx))
-    assert float(plain) > 0.1 and torch.equal(plain, same)
+    assert float(plain.detach()) > 0.1 and torch.equal(plain, same)
     assert not any(p.requires_grad for p in teacher_net.parameters())
 
 
