@@ -29,7 +29,7 @@ behavior:
   ema: 0.0
   # The paper's targets on replayed rows. Distilling them on the previous model's noise prediction (ours)
   # kept HalfCheetah task 1 on every seed (+0.145, 95 % [+0.083, +0.206]) and closed 0.88 of the gap over 3
-  # seeds at 48 epochs (final +0.034, [-0.025, +0.093]); on Swimmer-Dir level (-0.023 / +0.033 on two
+  # seeds at 48 epochs (final +0.034, [-0.025, +0.093]); on Swimmer-Dir level (-0.023 / +0.033 / -0.030 on 3
   # seeds), so not the default: docs/learner.md, "Distilling the replayed rows".
   distill: false
 state:
