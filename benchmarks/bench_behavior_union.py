@@ -10,10 +10,16 @@ normalised score on every task 0..K at each `--eval-at` step. Variants:
 
 - `plain`: mu(a | s), the paper's model (`behavior.task_conditioned: false`);
 - `task`:  mu(a | s, k), the task's one-hot beside the state (`behavior.task_conditioned: true`);
-- `newest`: mu(a | s) on task K's data alone (what `finetune` trains on), the single-task reference.
+- `newest`: mu(a | s) on task K's data alone (what `finetune` trains on), the single-task reference;
+- `plain_task_frame`: mu(a | s) with every row normalised in its own task's box, as the reference code
+  does (`normalization.policy_frame: task`); it acts through raw units into the checkpoint's frame;
+- `plain_batch4`: mu(a | s) with 4x the checkpoint's batch at the same steps, under bf16 autocast
+  (the compute bf16 makes affordable where it is native).
 
 Everything else is the checkpoint's config: widths, learning rate, batch size, gradient clip,
 acting sampler, episodes and seeds. Each variant starts from the same seed. One torch thread.
+`--candidates 32,128` scores each variant at its last step once per candidate count (the acting
+cost grows with it); `--json F` writes every score.
 
     python benchmarks/bench_behavior_union.py runs/bench/cpu/oracle/task_02 --swap runs/bench/cpu/finetune/task_02
 
@@ -28,6 +34,7 @@ are queried through raw units.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pathlib
 import sys
@@ -40,16 +47,23 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from cugro_ros.core.cugro.policy import CuGROPolicy  # noqa: E402
+from cugro_ros.core.cugro.records import PolicyFrame  # noqa: E402
 from cugro_ros.core.data.mcap_io import read_dataset  # noqa: E402
 from cugro_ros.core.diffusion.models import BehaviorModel  # noqa: E402
 from cugro_ros.core.evaluation.episodes import evaluate_policy  # noqa: E402
+from cugro_ros.core.precision import compute_precision  # noqa: E402
 
-VARIANTS = ("plain", "task", "newest")
+VARIANTS = ("plain", "task", "newest", "plain_task_frame", "plain_batch4")
 
 
-def union_rows(policy: CuGROPolicy, files: list[pathlib.Path], tasks: list[int]):
-    """Normalised (states, actions) and task ids of the real data of `tasks`, in the checkpoint's frame."""
-    learner = policy.learner
+def training_frame(policy: CuGROPolicy, variant: str) -> PolicyFrame:
+    """The frame a variant's model is trained (and queried) in: the checkpoint's, or per task."""
+    frame = policy.learner.frame
+    return PolicyFrame("task", frame.records) if variant == "plain_task_frame" else frame
+
+
+def union_rows(policy: CuGROPolicy, files: list[pathlib.Path], tasks: list[int], frame: PolicyFrame):
+    """Normalised (states, actions) and task ids of the real data of `tasks`, in `frame`."""
     states, actions, ids = [], [], []
     for k in tasks:
         d = read_dataset(files[k])
@@ -58,28 +72,35 @@ def union_rows(policy: CuGROPolicy, files: list[pathlib.Path], tasks: list[int])
         states.append(d.obs)
         actions.append(d.actions)
         ids.append(np.full(len(d), k, dtype=np.int64))
-    s, a = learner.frame.normalize(np.concatenate(states), np.concatenate(actions), np.concatenate(ids))
+    s, a = frame.normalize(np.concatenate(states), np.concatenate(actions), np.concatenate(ids))
     return (torch.as_tensor(s, dtype=torch.float32), torch.as_tensor(a, dtype=torch.float32),
             torch.as_tensor(np.concatenate(ids)))
 
 
 def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: int, eval_at: set[int],
-          episodes: int) -> None:
+          episodes: int, candidates: list[int]) -> dict[str, list[float]]:
+    """Train the variant's fresh behavior model; scores per task at each eval step (and candidate count)."""
     learner = policy.learner
     cfg = learner.config
     newest = policy.num_tasks - 1
-    s, a, ids = union_rows(policy, files, [newest] if variant == "newest" else list(range(policy.num_tasks)))
+    frame = training_frame(policy, variant)
+    s, a, ids = union_rows(policy, files, [newest] if variant == "newest" else list(range(policy.num_tasks)),
+                           frame)
     slots = cfg.max_tasks if variant == "task" else 0
+    batch = cfg.behavior.batch_size * (4 if variant == "plain_batch4" else 1)
+    precision = "bf16" if variant == "plain_batch4" else "fp32"
     torch.manual_seed(cfg.seed)
     model = BehaviorModel(learner.state_dim, learner.action_dim, cfg.behavior.net.to_net_config(),
                           learner.behavior.schedule, num_task_slots=slots)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.behavior.lr)
     g = torch.Generator().manual_seed(cfg.seed)
-    print(f"[{variant}] {len(s)} rows, {sum(p.numel() for p in model.parameters())} parameters", flush=True)
-    start, window = time.perf_counter(), []
+    print(f"[{variant}] {len(s)} rows, batch {batch} ({precision}), "
+          f"{sum(p.numel() for p in model.parameters())} parameters", flush=True)
+    start, window, scores_at = time.perf_counter(), [], {}
     for step in range(1, steps + 1):
-        idx = torch.randint(0, len(s), (cfg.behavior.batch_size,), generator=g)
-        loss = model.loss(s[idx], a[idx], ids[idx] if slots else None, generator=g)
+        idx = torch.randint(0, len(s), (batch,), generator=g)
+        with compute_precision(precision, "cpu"):
+            loss = model.loss(s[idx], a[idx], ids[idx] if slots else None, generator=g)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.behavior.grad_clip)
@@ -87,23 +108,34 @@ def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: i
         window.append(float(loss.detach()))
         if step in eval_at:
             model.eval()
-            learner.behavior = model
-            scores = evaluate_policy(policy, episodes, cfg.evaluation.seed)["scores"]
+            acting = Reframed(model, frame, learner.frame) if frame is not learner.frame else model
+            learner.behavior = acting
+            for n in (candidates if step == steps else candidates[:1]):
+                policy.set_acting(num_candidates=n)
+                scores = []
+                for k in range(policy.num_tasks):   # one task at a time: a reframed model needs its task's box
+                    if isinstance(acting, Reframed):
+                        acting.task = k
+                    scores += evaluate_policy(policy, episodes, cfg.evaluation.seed, tasks=[k])["scores"]
+                scores_at[f"{step}" if n == candidates[0] else f"{step}@{n}"] = [round(x, 4) for x in scores]
+                print(f"[{variant}] step {step:6d}  {n:3d} candidates  loss {np.mean(window[-1000:]):.4f}  "
+                      "scores " + " ".join(f"{x:.3f}" for x in scores) + f"  mean {np.mean(scores):.3f}  "
+                      f"({time.perf_counter() - start:.0f} s)", flush=True)
+            policy.set_acting(num_candidates=candidates[0])
             model.train()
-            print(f"[{variant}] step {step:6d}  loss {np.mean(window[-1000:]):.4f}  scores "
-                  + " ".join(f"{x:.3f}" for x in scores) + f"  mean {np.mean(scores):.3f}  "
-                  f"({time.perf_counter() - start:.0f} s)", flush=True)
+    return scores_at
 
 
 class Reframed(torch.nn.Module):
-    """A behavior model or critic of checkpoint `src` queried in the policy frame of `dst` (the acting
-    checkpoint): states and actions go through raw units, so two checkpoints whose global frames differ
-    (an older and a newer task's) can be paired. The identity where the frames are equal."""
+    """A behavior model or critic trained in frame `src` queried in frame `dst` (the acting checkpoint's):
+    states and actions go through raw units, so two checkpoints whose global frames differ (an older and a
+    newer task's), or a per-task frame and a global one, can be paired. The identity where they are equal.
+    The acting task is the one `select_actions` is called for (set by `for_task`)."""
 
-    def __init__(self, model: torch.nn.Module, src: CuGROPolicy, dst: CuGROPolicy, task: int):
+    def __init__(self, model: torch.nn.Module, src: PolicyFrame, dst: PolicyFrame, task: int | None = None):
         super().__init__()
-        self.model, self.src, self.dst, self.task = model, src.learner.frame, dst.learner.frame, task
-        self.same = src.learner.frame.to_dict() == dst.learner.frame.to_dict()
+        self.model, self.src, self.dst, self.task = model, src, dst, task
+        self.same = src.to_dict() == dst.to_dict() and src.mode == dst.mode
 
     def _states(self, s: torch.Tensor) -> torch.Tensor:
         raw = self.dst.state_norm(self.task).denormalize(s.double().numpy())
@@ -147,7 +179,8 @@ def swap(first: pathlib.Path, second: pathlib.Path, episodes: int, task: int | N
     if b.num_tasks <= k or a.tasks[k].to_dict() != b.tasks[k].to_dict():
         raise SystemExit(f"{second}: must know task {k} ({a.tasks[k]}) as {first} does")
     seed = a.learner.config.evaluation.seed
-    models = {name: (Reframed(p.learner.behavior, p, a, k), Reframed(p.learner.critic, p, a, k))
+    models = {name: (Reframed(p.learner.behavior, p.learner.frame, a.learner.frame, k),
+                     Reframed(p.learner.critic, p.learner.frame, a.learner.frame, k))
               for name, p in ((first, a), (second, b))}
     if not models[second][0].same:
         print(f"(the policy frames differ: {second}'s models are queried through raw units)", flush=True)
@@ -168,6 +201,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=30000)
     ap.add_argument("--eval-at", default="15000,30000")
     ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--candidates", help="comma-separated candidate counts scored at the last step "
+                                         "(default: the checkpoint's)")
+    ap.add_argument("--json", type=pathlib.Path, help="write every score here")
     args = ap.parse_args()
     torch.set_num_threads(1)
     if args.swap:
@@ -179,12 +215,18 @@ def main() -> None:
         if v not in VARIANTS:
             raise SystemExit(f"unknown variant {v!r}; known: {', '.join(VARIANTS)}")
     files = sorted(args.datasets.glob("*.mcap"))
+    candidates = [int(x) for x in args.candidates.split(",")] if args.candidates else []
+    eval_at = {int(x) for x in args.eval_at.split(",")} | {args.steps}
+    results = {"checkpoint": str(args.checkpoint), "steps": args.steps, "episodes": args.episodes, "variants": {}}
     for v in variants:
         policy = CuGROPolicy.from_checkpoint(args.checkpoint)
         if len(files) < policy.num_tasks:
             raise SystemExit(f"{args.datasets}: {len(files)} dataset files, the checkpoint knows "
                              f"{policy.num_tasks} tasks")
-        study(policy, files, v, args.steps, {int(x) for x in args.eval_at.split(",")}, args.episodes)
+        results["variants"][v] = study(policy, files, v, args.steps, eval_at, args.episodes,
+                                       candidates or [policy.learner.config.acting.num_candidates])
+        if args.json:
+            args.json.write_text(json.dumps(results, indent=1) + "\n")
 
 
 if __name__ == "__main__":
