@@ -14,12 +14,19 @@ normalised score on every task 0..K at each `--eval-at` step. Variants:
 - `plain_task_frame`: mu(a | s) with every row normalised in its own task's box, as the reference code
   does (`normalization.policy_frame: task`); it acts through raw units into the checkpoint's frame;
 - `plain_batch4`: mu(a | s) with 4x the checkpoint's batch at the same steps, under bf16 autocast
-  (the compute bf16 makes affordable where it is native).
+  (the compute bf16 makes affordable where it is native);
+- `plain_bf16`: mu(a | s) at the checkpoint's batch under bf16 autocast (what bf16 alone does).
 
 Everything else is the checkpoint's config: widths, learning rate, batch size, gradient clip,
 acting sampler, episodes and seeds. Each variant starts from the same seed. One torch thread.
 `--candidates 32,128` scores each variant at its last step once per candidate count (the acting
 cost grows with it); `--json F` writes every score.
+
+    python benchmarks/bench_behavior_union.py --table runs/diag/paper_union/seed_*.json
+
+`--table` trains nothing: it merges such files (one per checkpoint seed; several files of one seed
+are merged) and prints, per variant and candidate count, the mean final score per task over the
+seeds and the paired difference of the task mean against `plain` with its 95 % Student-t interval.
 
     python benchmarks/bench_behavior_union.py runs/bench/cpu/oracle/task_02 --swap runs/bench/cpu/finetune/task_02
 
@@ -50,10 +57,11 @@ from cugro_ros.core.cugro.policy import CuGROPolicy  # noqa: E402
 from cugro_ros.core.cugro.records import PolicyFrame  # noqa: E402
 from cugro_ros.core.data.mcap_io import read_dataset  # noqa: E402
 from cugro_ros.core.diffusion.models import BehaviorModel  # noqa: E402
+from cugro_ros.core.evaluation.aggregate import stats  # noqa: E402
 from cugro_ros.core.evaluation.episodes import evaluate_policy  # noqa: E402
 from cugro_ros.core.precision import compute_precision  # noqa: E402
 
-VARIANTS = ("plain", "task", "newest", "plain_task_frame", "plain_batch4")
+VARIANTS = ("plain", "task", "newest", "plain_task_frame", "plain_batch4", "plain_bf16")
 
 
 def training_frame(policy: CuGROPolicy, variant: str) -> PolicyFrame:
@@ -88,7 +96,7 @@ def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: i
                            frame)
     slots = cfg.max_tasks if variant == "task" else 0
     batch = cfg.behavior.batch_size * (4 if variant == "plain_batch4" else 1)
-    precision = "bf16" if variant == "plain_batch4" else "fp32"
+    precision = "bf16" if variant in ("plain_batch4", "plain_bf16") else "fp32"
     torch.manual_seed(cfg.seed)
     model = BehaviorModel(learner.state_dim, learner.action_dim, cfg.behavior.net.to_net_config(),
                           learner.behavior.schedule, num_task_slots=slots)
@@ -191,9 +199,47 @@ def swap(first: pathlib.Path, second: pathlib.Path, episodes: int, task: int | N
             print(f"task {k}: behavior of {beh_name}, critic of {critic_name}: {score:.3f}", flush=True)
 
 
+def table(files: list[pathlib.Path]) -> str:
+    """Markdown table of `--json` files: mean over checkpoints per variant, paired against `plain`."""
+    by_ckpt: dict[str, dict[str, list[float]]] = {}
+    steps = set()
+    for f in files:
+        try:
+            doc = json.loads(f.read_text())
+            ckpt, last = doc["checkpoint"], str(doc["steps"])
+            steps.add(doc["steps"])
+            for variant, scores in doc["variants"].items():
+                for key, row in scores.items():
+                    if key == last or key.startswith(last + "@"):
+                        n = key.partition("@")[2]
+                        by_ckpt.setdefault(ckpt, {})[variant + (f" @{n}" if n else "")] = row
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise SystemExit(f"{f}: not a --json file of this script ({e})") from e
+    if len(steps) > 1:
+        raise SystemExit(f"the files train for different steps ({sorted(steps)}): not one table")
+    ckpts = sorted(by_ckpt)
+    rows = sorted({v for c in ckpts for v in by_ckpt[c]}, key=lambda v: (v != "plain", v))
+    ntasks = max(len(r) for c in ckpts for r in by_ckpt[c].values())
+    head = "| variant | seeds | " + " | ".join(f"task {k}" for k in range(ntasks)) + " | mean | - plain (95 %) |"
+    out = [head, "|" + "---|" * (ntasks + 4)]
+    for v in rows:
+        have = [c for c in ckpts if v in by_ckpt[c]]
+        per_task = [stats([by_ckpt[c][v][k] for c in have])["mean"] for k in range(ntasks)]
+        means = [float(np.mean(by_ckpt[c][v])) for c in have]
+        paired = [float(np.mean(by_ckpt[c][v])) - float(np.mean(by_ckpt[c]["plain"]))
+                  for c in have if "plain" in by_ckpt[c]]
+        d = stats(paired)
+        diff = "-" if v == "plain" or not paired else (
+            f"{d['mean']:+.3f}" + (f" [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}]" if d["ci95"] else ""))
+        out.append(f"| {v} | {len(have)} | " + " | ".join(f"{x:.3f}" for x in per_task)
+                   + f" | {np.mean(means):.3f} | {diff} |")
+    return "\n".join(out)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("checkpoint", type=pathlib.Path, help="a complete task_NN checkpoint (its critic is used)")
+    ap.add_argument("checkpoint", type=pathlib.Path, nargs="?",
+                    help="a complete task_NN checkpoint (its critic is used)")
     ap.add_argument("--datasets", type=pathlib.Path, help="the dataset files of tasks 0..K")
     ap.add_argument("--swap", type=pathlib.Path, help="another checkpoint of task K: score the 4 pairings")
     ap.add_argument("--task", type=int, help="with --swap: the task to score (default: the newest)")
@@ -204,7 +250,13 @@ def main() -> None:
     ap.add_argument("--candidates", help="comma-separated candidate counts scored at the last step "
                                          "(default: the checkpoint's)")
     ap.add_argument("--json", type=pathlib.Path, help="write every score here")
+    ap.add_argument("--table", type=pathlib.Path, nargs="+", metavar="JSON",
+                    help="print the table of these --json files and train nothing")
     args = ap.parse_args()
+    if args.table:
+        return print(table(args.table))
+    if args.checkpoint is None:
+        raise SystemExit("a checkpoint is needed (or --table JSON ...)")
     torch.set_num_threads(1)
     if args.swap:
         return swap(args.checkpoint, args.swap, args.episodes, args.task)
