@@ -28,9 +28,10 @@ behavior:
   # [-0.072, +0.062]): docs/learner.md, "Weight averaging".
   ema: 0.0
   # The paper's targets on replayed rows. Distilling them on the previous model's noise prediction (ours)
-  # kept HalfCheetah task 1 on every seed (+0.145, 95 % [+0.083, +0.206]) and closed 0.88 of the gap over 3
-  # seeds at 48 epochs (final +0.034, [-0.025, +0.093]); on Swimmer-Dir level (-0.023 / +0.033 / -0.030 on 3
-  # seeds), so not the default: docs/learner.md, "Distilling the replayed rows".
+  # kept HalfCheetah task 1 on every seed (+0.145, 95 % [+0.083, +0.206]) at 48 epochs, but the final average
+  # gained within its interval (+0.034, [-0.025, +0.093]; gap closed 0.797 over 5 seeds), the newest task lost
+  # 0.030, and Swimmer-Dir was level (-0.007, [-0.093, +0.079]); so not the default: docs/learner.md,
+  # "Distilling the replayed rows".
   distill: false
 state:
   net: {widths: [256, 128, 64], embed_dim: 64, fourier_features: 64, fourier_scale: 30.0}

@@ -75,7 +75,7 @@ def test_summary_entries_merge_by_family_and_make_the_table():
     assert list(summary["families"]) == ["fam", "other"]
     assert summary["families"]["fam"]["methods"]["cugro"]["final_average"] == [0.8]
     table = format_summary_table(summary)
-    assert "| fam | cugro | 1 | 0.800 | 0.800 | 0.100 | -0.100 | 0.75 | 0.89 |" in table
+    assert "| fam | cugro | 1 | 0.800 | 0.800 | 0.100 | -0.100 | 0.750 | 0.889 |" in table
     with pytest.raises(ValueError, match="no"):
         replace_readme_table("no markers here", table)
     text = f"head\n{README_BEGIN}\nold\n{README_END}\ntail\n"

@@ -193,7 +193,7 @@ def format_aggregate_table(doc: Mapping[str, Any]) -> str:
         ci = margin["ci95"]
         text = f"{name} - finetune: {_pm(margin)}" + (f", 95% interval [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
         if c.get("gap_closed") is not None:
-            text += f"; gap closed {c['gap_closed']:.2f}, ratio to oracle {c['ratio_to_oracle']:.2f}"
+            text += f"; gap closed {c['gap_closed']:.3f}, ratio to oracle {c['ratio_to_oracle']:.3f}"
         lines.append(text)
     if doc.get("partial"):
         lines.append(f"(not in every run yet: {', '.join(doc['partial'])})")
@@ -302,7 +302,7 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
         for name, c in cells.items():
             fa = c["final_average"]
             gap, ratio = gap_and_ratio(fa["mean"], f, o) if name not in REFERENCES else (None, None)
-            shown = ["-", "-"] if gap is None else [f"{gap:.2f}", "-" if ratio is None else f"{ratio:.2f}"]
+            shown = ["-", "-"] if gap is None else [f"{gap:.3f}", "-" if ratio is None else f"{ratio:.3f}"]
             lines.append(f"| {family} | {name} | {fa['n']} | {_pm(fa)} | {_pm(c['learned_average'])} "
                          f"| {_pm(c['mean_forgetting'])} "
                          f"| {_pm(c['backward_transfer'])} | {shown[0]} | {shown[1]} |")
