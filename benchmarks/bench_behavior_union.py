@@ -97,6 +97,7 @@ def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: i
     slots = cfg.max_tasks if variant == "task" else 0
     batch = cfg.behavior.batch_size * (4 if variant == "plain_batch4" else 1)
     precision = "bf16" if variant in ("plain_batch4", "plain_bf16") else "fp32"
+    learner_candidates = cfg.acting.num_candidates
     torch.manual_seed(cfg.seed)
     model = BehaviorModel(learner.state_dim, learner.action_dim, cfg.behavior.net.to_net_config(),
                           learner.behavior.schedule, num_task_slots=slots)
@@ -125,7 +126,8 @@ def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: i
                     if isinstance(acting, Reframed):
                         acting.task = k
                     scores += evaluate_policy(policy, episodes, cfg.evaluation.seed, tasks=[k])["scores"]
-                scores_at[f"{step}" if n == candidates[0] else f"{step}@{n}"] = [round(x, 4) for x in scores]
+                default = n == learner_candidates      # the checkpoint's own count: the plain key
+                scores_at[f"{step}" if default else f"{step}@{n}"] = [round(x, 4) for x in scores]
                 print(f"[{variant}] step {step:6d}  {n:3d} candidates  loss {np.mean(window[-1000:]):.4f}  "
                       "scores " + " ".join(f"{x:.3f}" for x in scores) + f"  mean {np.mean(scores):.3f}  "
                       f"({time.perf_counter() - start:.0f} s)", flush=True)

@@ -67,7 +67,8 @@ acting:
   num_selected: 4
 precision:                    # fp32: on an AVX2-only host bf16 ran 10x slower (emulated), on an AVX512-BF16
   state: fp32                 # host 1.4x faster (docs/learner.md, "Precision"); every committed result is fp32
-  behavior: fp32              # and bf16's effect on quality is unmeasured. `auto` picks bf16 where it is native.
+  behavior: fp32              # and bf16's quality was checked for the behaviour model only (level over 3 seeds,
+                              # a screen; docs/learner.md, "Precision"). `auto` picks bf16 where it is native.
   critic: fp32
   generation: fp32
   relabel: fp32
