@@ -131,7 +131,6 @@ def study(policy: CuGROPolicy, files: list[pathlib.Path], variant: str, steps: i
                 print(f"[{variant}] step {step:6d}  {n:3d} candidates  loss {np.mean(window[-1000:]):.4f}  "
                       "scores " + " ".join(f"{x:.3f}" for x in scores) + f"  mean {np.mean(scores):.3f}  "
                       f"({time.perf_counter() - start:.0f} s)", flush=True)
-            policy.set_acting(num_candidates=candidates[0])
             model.train()
     return scores_at
 
@@ -140,12 +139,12 @@ class Reframed(torch.nn.Module):
     """A behavior model or critic trained in frame `src` queried in frame `dst` (the acting checkpoint's):
     states and actions go through raw units, so two checkpoints whose global frames differ (an older and a
     newer task's), or a per-task frame and a global one, can be paired. The identity where they are equal.
-    The acting task is the one `select_actions` is called for (set by `for_task`)."""
+    `task` picks the task's box in a per-task frame; the caller sets it before acting on that task."""
 
     def __init__(self, model: torch.nn.Module, src: PolicyFrame, dst: PolicyFrame, task: int | None = None):
         super().__init__()
         self.model, self.src, self.dst, self.task = model, src, dst, task
-        self.same = src.to_dict() == dst.to_dict() and src.mode == dst.mode
+        self.same = src.to_dict() == dst.to_dict()        # the mode is part of the dict
 
     def _states(self, s: torch.Tensor) -> torch.Tensor:
         raw = self.dst.state_norm(self.task).denormalize(s.double().numpy())
