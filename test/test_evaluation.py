@@ -137,6 +137,14 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "task_01" in printed and "halfcheetah_vel" in printed
     assert json.loads((tmp_path / "ev.json").read_text())["tasks"] == [0, 1]
+    # the behaviour model alone: one candidate, no critic
+    assert cugro_main(["evaluate", str(out), "--episodes", "1", "--candidates", "1", "--num-selected", "1",
+                       "--alpha", "0", "--json", str(tmp_path / "bc.json")]) == 0
+    acting = json.loads((tmp_path / "bc.json").read_text())["acting"]
+    assert (acting["num_candidates"], acting["num_selected"], acting["alpha"]) == (1, 1, 0.0)
+    capsys.readouterr()
+    assert cugro_main(["evaluate", str(out), "--episodes", "1", "--candidates", "1"]) == 2
+    assert "acting.num_selected" in capsys.readouterr().err
     assert cugro_main(["train", "--config", "test", "--set", "critic.stepz=1", "--out", str(out), *files]) == 2
     assert "unknown key 'critic.stepz'" in capsys.readouterr().err
     assert cugro_main(["evaluate", str(tmp_path)]) == 2

@@ -16,6 +16,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=None, help="acting sampler steps (default: the config's)")
     parser.add_argument("--solver", default=None, help="acting solver, e.g. dpmpp_2m or dpm_solver_3")
     parser.add_argument("--candidates", type=int, default=None, help="candidate actions per decision")
+    parser.add_argument("--num-selected", type=int, default=None,
+                        help="candidates drawn from softmax(alpha Q) and averaged (at most --candidates)")
+    parser.add_argument("--alpha", type=float, default=None,
+                        help="temperature of softmax(alpha Q); 0 draws the candidates uniformly (no critic)")
     parser.add_argument("--candidate-source", choices=("diffusion", "iqn"), default=None,
                         help="where the candidates come from: diffusion (the ODE) or iqn (the one-pass model of a "
                         "checkpoint trained with one_pass.enabled); default: the checkpoint's")
@@ -38,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
         path = latest_checkpoint(args.checkpoint)
         result = evaluate_checkpoint(path, args.episodes, args.seed, True if args.deterministic else None,
                                      steps=args.steps, solver=args.solver, num_candidates=args.candidates,
+                                     num_selected=args.num_selected, alpha=args.alpha,
                                      candidates=args.candidate_source)
     except (CheckpointError, ConfigError, ValueError) as exc:
         print(f"cugro evaluate: {exc}", file=sys.stderr)
