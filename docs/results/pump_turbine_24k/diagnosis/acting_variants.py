@@ -4,8 +4,11 @@ the arg-max of 32, the mean of 32. `cugro evaluate --candidates/--num-selected/-
 
     python acting_variants.py CHECKPOINT [OUT.json]
 """
-import sys, json
+import json
+import sys
+
 from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
+
 path = sys.argv[1]
 variants = {"default": {}, "bc_1sample": dict(num_candidates=1, num_selected=1),
             "alpha0": dict(alpha=0.0), "argmax": dict(num_selected=1, alpha=1e6),
