@@ -121,8 +121,21 @@ def test_a_default_qos_client_gets_actions_and_hostile_numbers_never_give_a_non_
         msg.data = [float(v) for v in vector]
         c.obs_pub.publish(msg)
 
-    send(obs[0])
-    c.spin_until(lambda: len(c.actions) == 1, "an action for a default-QoS observation", procs=(policy,))
+    # Sent again each second until answered, as a robot streams them: the graph showing the policy's
+    # action publisher does not mean its writer has matched this reader yet, and a VOLATILE action
+    # published before that is lost to this client (30 s without one, once in a full CI run).
+    last_sent = [0.0]
+
+    def answered_or_resent() -> bool:
+        if c.actions:
+            return True
+        if time.monotonic() - last_sent[0] > 1.0:
+            send(obs[0])
+            last_sent[0] = time.monotonic()
+        return False
+
+    c.spin_until(answered_or_resent, "an action for a default-QoS observation", procs=(policy,))
+    n_answered = len(c.actions)
     hostile = {"overflow": [np.full(17, 3.5e38), np.full(17, -1e300)],
                "not_finite": [np.full(17, np.nan), np.r_[obs[1][:-1], np.inf]]}
     for vectors in hostile.values():
@@ -131,9 +144,10 @@ def test_a_default_qos_client_gets_actions_and_hostile_numbers_never_give_a_non_
     send(np.full(17, 1e38))      # inside float32's range; normalised it may overflow: refused or finite, never NaN
     send(obs[1])
     c.spin_until(lambda: (d := c.last_diag("policy")) is not None and int(d[2]["rejected_overflow"]) == 2
-                 and int(d[2]["rejected_not_finite"]) == 2 and int(d[2]["actions"]) >= 2,
+                 and int(d[2]["rejected_not_finite"]) == 2 and int(d[2]["actions"]) >= n_answered + 1
+                 and len(c.actions) >= n_answered + 1,
                  "the hostile observations counted and the next good one answered", procs=(policy,))
-    assert len(c.actions) >= 2 and all(a.shape == (6,) and np.all(np.isfinite(a)) for a in c.actions)
+    assert len(c.actions) >= n_answered + 1 and all(a.shape == (6,) and np.all(np.isfinite(a)) for a in c.actions)
     # The report of the period in which the last of them was rejected warns (a later period's report,
     # with nothing new rejected, is OK again: which one came last depended on timing).
     level, message, values = next(d for d in c.diagnostics["policy"]
