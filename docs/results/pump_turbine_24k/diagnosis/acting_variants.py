@@ -1,6 +1,8 @@
 """One checkpoint on every task it knows under five acting settings, 10 episodes from seed 20000:
 the default SfBC choice, the behaviour model alone (one candidate), 4 uniform picks of 32 (alpha 0),
-the arg-max of 32, the mean of 32. `cugro evaluate --candidates/--num-selected/--alpha` does each one.
+the arg-max of 32 (one draw of softmax(1e6 Q): the arg-max unless two Q lie within about 1e-5; `cugro
+evaluate --deterministic` takes it exactly, with other random draws after it), the mean of 32.
+`cugro evaluate --candidates/--num-selected/--alpha` does each one.
 
     python acting_variants.py CHECKPOINT [OUT.json]
 """
