@@ -31,11 +31,11 @@ seeds and the paired difference of the task mean against `plain` with its 95 % S
     python benchmarks/bench_behavior_union.py runs/bench/cpu/oracle/task_02 --swap runs/bench/cpu/finetune/task_02
 
 `--swap OTHER` trains nothing: it scores task K with the four pairings of the two checkpoints' behavior
-models and critics (both must know task K), which tells whether a method's weak score on task K comes
-from its behavior model or from its critic; `--task J` scores an older task J instead (where a method
-forgot it). OTHER may be an earlier checkpoint of the same run (`task_01` beside `task_02`: which
-model lost task 1 when task 2 was learned); where the two global policy frames differ, OTHER's models
-are queried through raw units.
+models and critics (both must know task K; `--json F` writes the four scores), which tells whether a
+method's weak score on task K comes from its behavior model or from its critic; `--task J` scores an
+older task J instead (where a method forgot it). OTHER may be an earlier checkpoint of the same run
+(`task_01` beside `task_02`: which model lost task 1 when task 2 was learned); where the two global
+policy frames differ, OTHER's models are queried through raw units.
 """
 
 from __future__ import annotations
@@ -180,7 +180,8 @@ class Reframed(torch.nn.Module):
         return self.model(self._states(states), self._actions(actions, into_src=True), head)
 
 
-def swap(first: pathlib.Path, second: pathlib.Path, episodes: int, task: int | None = None) -> None:
+def swap(first: pathlib.Path, second: pathlib.Path, episodes: int, task: int | None = None,
+         out: pathlib.Path | None = None) -> None:
     a, b = CuGROPolicy.from_checkpoint(first), CuGROPolicy.from_checkpoint(second)
     k = a.num_tasks - 1 if task is None else task
     if not 0 <= k < a.num_tasks:
@@ -193,11 +194,15 @@ def swap(first: pathlib.Path, second: pathlib.Path, episodes: int, task: int | N
               for name, p in ((first, a), (second, b))}
     if not models[second][0].same:
         print(f"(the policy frames differ: {second}'s models are queried through raw units)", flush=True)
+    pairs = []
     for beh_name in models:
         for critic_name in models:   # acting goes through `a` (its frame and records), with the pair swapped in
             a.learner.behavior, a.learner.critic = models[beh_name][0], models[critic_name][1]
             score = evaluate_policy(a, episodes, seed, tasks=[k])["scores"][0]
             print(f"task {k}: behavior of {beh_name}, critic of {critic_name}: {score:.3f}", flush=True)
+            pairs.append({"behavior": str(beh_name), "critic": str(critic_name), "score": score})
+    if out is not None:
+        out.write_text(json.dumps({"task": k, "episodes": episodes, "seed": seed, "pairs": pairs}, indent=1) + "\n")
 
 
 def table(files: list[pathlib.Path]) -> str:
@@ -260,7 +265,7 @@ def main() -> None:
         raise SystemExit("a checkpoint is needed (or --table JSON ...)")
     torch.set_num_threads(1)
     if args.swap:
-        return swap(args.checkpoint, args.swap, args.episodes, args.task)
+        return swap(args.checkpoint, args.swap, args.episodes, args.task, args.json)
     if args.datasets is None:
         raise SystemExit("--datasets DIR is needed (or --swap CKPT)")
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
