@@ -124,14 +124,15 @@ def test_a_default_qos_client_gets_actions_and_hostile_numbers_never_give_a_non_
     # Sent again each second until answered, as a robot streams them: the graph showing the policy's
     # action publisher does not mean its writer has matched this reader yet, and a VOLATILE action
     # published before that is lost to this client (30 s without one, once in a full CI run).
-    last_sent = [0.0]
+    last_sent = 0.0
 
     def answered_or_resent() -> bool:
+        nonlocal last_sent
         if c.actions:
             return True
-        if time.monotonic() - last_sent[0] > 1.0:
+        if time.monotonic() - last_sent > 1.0:
             send(obs[0])
-            last_sent[0] = time.monotonic()
+            last_sent = time.monotonic()
         return False
 
     c.spin_until(answered_or_resent, "an action for a default-QoS observation", procs=(policy,))

@@ -18,7 +18,6 @@ replays the files again until SIGINT; `--clock [HZ]` publishes the recorded time
 from __future__ import annotations
 
 import argparse
-import itertools
 import sys
 import time
 from collections import Counter
@@ -177,21 +176,13 @@ class _Replayer:
                 start = t_first + self.offset_ns
                 self.offset_ns = max(0, self.offset_ns - (t_last - t_first))
             t0 = start if start is not None else t_first
-
-            def checked_blocks():
-                for times, rows in f.iter_channel_blocks(tr.id):
-                    bad = self.bad_rows(path, rows) if send_transitions else np.zeros(len(rows), dtype=bool)
-                    yield times.tolist(), rows, bad
-
-            send_task, send_transitions = self.wanted(task.topic), self.wanted(tr.topic)
             # The schedule is absolute: a message made late by a stall goes out at once, as in `ros2 bag
-            # play`. A late *first* transition would make every one after it late too (40 messages paced
-            # for 0.49 s went out in 0.25 s, once in CI), so the first block is read, decompressed and
-            # checked before the clock starts, and the first transition's own lateness moves the clock.
-            blocks = checked_blocks()
-            head = next(blocks, None)
+            # play`. A late *first* transition (reading and checking the first block comes after the clock
+            # starts) would make every one after it late too (40 messages paced for 0.49 s went out in
+            # 0.25 s, once in CI), so the first transition's own lateness moves the clock.
             clock0 = time.monotonic()
             rate = self.args.rate
+            send_task, send_transitions = self.wanted(task.topic), self.wanted(tr.topic)
             k = 0  # next task message
             sent = 0
             paced = False  # a transition of this file paced yet
@@ -224,7 +215,9 @@ class _Replayer:
 
             # the task message first; after an offset, the newest one recorded before it
             publish_task(None if not tasks else max(tasks[0][0], start or 0))
-            for times, rows, bad in itertools.chain([head] if head is not None else [], blocks):
+            for times, rows in f.iter_channel_blocks(tr.id):
+                times = times.tolist()
+                bad = self.bad_rows(path, rows) if send_transitions else np.zeros(len(rows), dtype=bool)
                 for i in range(len(rows)):
                     if k < len(tasks) and tasks[k][0] <= times[i]:
                         publish_task(times[i])
