@@ -152,6 +152,7 @@ def test_the_budget_line_names_our_options_only_where_they_are_on():
             "state": {"steps": 3000, "distill": False}, "critic": {"steps": 4000}, "replay": {"steps": 25}}
     assert _budget(base) == {"behavior.epochs": 48, "state.steps": 3000, "critic.steps": 4000, "replay.steps": 25,
                              "behavior.task_conditioned": True}
-    on = {**base, "behavior": {**base["behavior"], "distill": True, "ema": 0.999}}
+    on = {**base, "behavior": {**base["behavior"], "distill": True, "ema": 0.999, "newest_first_epochs": 48.0}}
     assert _budget(on)["behavior.distill"] is True and _budget(on)["behavior.ema"] == 0.999
+    assert _budget(on)["behavior.newest_first_epochs"] == 48
     assert "state.distill" not in _budget(on)

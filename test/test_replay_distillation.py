@@ -2,6 +2,7 @@
 prediction instead of the noise drawn for them (cugro_ros/core/cugro/teacher.py)."""
 
 import copy
+import math
 
 import numpy as np
 import pytest
@@ -146,3 +147,39 @@ def test_distill_is_a_setting_that_acts_on_the_replayed_rows_only(datasets):
     assert plain.history[1]["phases"]["behavior"]["distilled_rows"] == 0
     assert any(not torch.equal(p, q) for p, q in zip(plain.behavior.parameters(), distilled.behavior.parameters(),
                                                      strict=True))
+
+
+def test_newest_first_fits_the_new_tasks_real_rows_alone_after_the_teacher_is_taken(datasets, monkeypatch):
+    """`behavior.newest_first_epochs` (ours): a first fit on the new task's real rows only, then the union;
+    the teacher of the replayed rows is the model as it was before either fit. No replay, no first fit."""
+    on = {"behavior.distill": True, "behavior.newest_first_epochs": 2.0}
+    learner = CuGROLearner(load_config("test", on), "cugro")
+    learner.learn_task(datasets[0])
+    assert "newest_first_fit" not in learner.history[0]["phases"]["behavior"]      # task 0: nothing replayed
+    events = []
+    fit_model, take_teacher = learner._fit_model, learner._behavior_teacher
+
+    def weights():
+        return torch.cat([p.detach().flatten() for p in learner.behavior.parameters()]).clone()
+
+    def spy_fit(model, c, phase, label, data, position, **kw):
+        if model is learner.behavior:
+            events.append((kw.get("stage", ""), len(data[0]), weights(), kw.get("teacher")))
+        return fit_model(model, c, phase, label, data, position, **kw)
+
+    def spy_teacher(*args):
+        teacher = take_teacher(*args)
+        events.append(("teacher", 0, torch.cat([p.flatten() for p in teacher.net.parameters()]), None))
+        return teacher
+
+    monkeypatch.setattr(learner, "_fit_model", spy_fit)
+    monkeypatch.setattr(learner, "_behavior_teacher", spy_teacher)
+    learner.learn_task(datasets[1])
+    assert [e[0] for e in events] == ["teacher", "newest", ""]
+    (_, _, taught, _), (_, newest_rows, before, newest_teacher), (_, union_rows, after_first, union_teacher) = events
+    assert newest_rows == len(datasets[1]) and union_rows > newest_rows        # real rows only, then the union
+    assert newest_teacher is None and union_teacher is not None
+    assert torch.equal(taught, before) and not torch.equal(before, after_first)   # the pre-task model teaches
+    stats = learner.history[1]["phases"]["behavior"]
+    batch = learner.config.behavior.batch_size
+    assert stats["newest_first_fit"]["steps"] == math.ceil(2.0 * len(datasets[1]) / batch)   # 2 passes

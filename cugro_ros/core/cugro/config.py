@@ -70,6 +70,10 @@ class GenerativeConfig:
     # of the noise drawn for them (real rows keep the paper's target); docs/learner.md, "Distilling the
     # replayed rows". False = the paper.
     distill: bool = False
+    # behavior model only, ours: before the union of real and replayed rows, this many passes over the new
+    # task's real rows alone (what finetune's model gets), the teacher taken before them; 0 = off (the paper).
+    # docs/learner.md, "The newest task first".
+    newest_first_epochs: float = 0.0
     train_on_final_task: bool = True  # state model only: False skips it on a sequence's known last task
     # behavior model only: True learns mu(a | s, k), the task's one-hot beside the state (not the paper's
     # mu(a | s)); pseudo actions of old task k and acting on task k condition on k. docs/learner.md.
@@ -262,6 +266,8 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
         _check(g.epochs is None or g.epochs > 0, source, f"{name}.epochs", "must be > 0 or null")
         _check(g.grad_clip >= 0, source, f"{name}.grad_clip", "must be >= 0 (0 = off)")
         _check(0 <= g.ema < 1, source, f"{name}.ema", "must be in [0, 1) (0 = off)")
+        _check(g.newest_first_epochs >= 0, source, f"{name}.newest_first_epochs", "must be >= 0 (0 = off)")
+    _check(c.state.newest_first_epochs == 0, source, "state.newest_first_epochs", "is a behavior-model option")
     _check(not c.state.task_conditioned, source, "state.task_conditioned",
            "is a behavior-model option (the state model is always conditioned on the task)")
     k = c.critic

@@ -329,17 +329,20 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         return int(task) if self.behavior.task_conditioned else None
 
     def _fit_model(self, model, c, phase: str, label: str, data: tuple[torch.Tensor, ...], position: int,
-                   precision: str | None = None, teacher: TeacherTargets | None = None):
+                   precision: str | None = None, teacher: TeacherTargets | None = None, stage: str = "",
+                   epochs: float | None = None):
         """Train `model.loss(*data)` (state model: states, task ids; behavior and one-pass model: states,
         actions[, task ids]) with rank-sharded batches, seeded noise and DDP when distributed, in the
-        precision of `precision` (default: `phase`), the replayed rows on `teacher`'s targets if given;
-        returns the fit statistics."""
+        precision of `precision` (default: `phase`), the replayed rows on `teacher`'s targets if given,
+        for `epochs` passes if given (else the config's steps or epochs); `stage` names a second fit in
+        one phase (its own seeds). Returns the fit statistics."""
         first = data[0]
         d = self.dist
         plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, f"{phase}.batch_size")
-        sampler = IndexSampler(len(first), plan.per_rank, phase_seed(self.config.seed, position, f"{phase}/sampler"),
+        seeds = phase + (f"/{stage}" if stage else "")
+        sampler = IndexSampler(len(first), plan.per_rank, phase_seed(self.config.seed, position, f"{seeds}/sampler"),
                                d.rank, d.world_size)
-        gen = self._generator(position, phase)
+        gen = self._generator(position, seeds)
         run = d.data_parallel(model)
 
         def step():
@@ -350,7 +353,8 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
             return loss, len(idx)
 
         model.train()
-        fs = fit(step, model.parameters(), steps_for(c.steps, c.epochs, len(first), plan.global_batch), plan.lr,
+        steps = steps_for(c.steps, c.epochs if epochs is None else epochs, len(first), plan.global_batch)
+        fs = fit(step, model.parameters(), steps, plan.lr,
                  c.grad_clip, f"[{self.method.name} task {position}] {label}", self.log, self.config.log_every,
                  dist=d, tag=f"task_{position:02d}/{label.replace(' ', '_')}", ema=getattr(c, "ema", 0.0))
         model.eval()
@@ -398,7 +402,12 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
             data += (self._tensor(tasks, np.int64),)
         teacher = None
         if c.distill and progress.replay and self.method.state_source in ("generated", "noise"):
-            teacher = self._behavior_teacher(s_raw, tasks, position, progress)
+            teacher = self._behavior_teacher(s_raw, tasks, position, progress)   # before any step of this task
+        if c.newest_first_epochs > 0 and progress.replay:   # ours: the new task alone first (real rows lead)
+            real = tuple(x[:len(dataset)] for x in data)
+            fn = self._fit_model(self.behavior, c, "behavior", "behavior model (newest task)", real, position,
+                                 stage="newest", epochs=c.newest_first_epochs)
+            stats.update(newest_first_fit=fn.to_dict())
         fs = self._fit_model(self.behavior, c, "behavior", "behavior model", data, position, teacher=teacher)
         stats.update(rows=int(len(data[0])), real_rows=int(len(dataset)), behavior_fit=fs.to_dict(),
                      distilled_rows=teacher.rows if teacher else 0)

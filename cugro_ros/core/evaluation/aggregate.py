@@ -230,7 +230,8 @@ def _budget(config: Mapping[str, Any]) -> dict[str, Any]:
     keys = ("behavior.epochs", "behavior.steps", "state.steps", "critic.steps", "replay.steps",
             "behavior.task_conditioned")
     out = {k: get(k) for k in keys if get(k) is not None}
-    out.update({k: get(k) for k in ("behavior.ema", "behavior.distill", "state.distill") if get(k)})   # ours, when on
+    out.update({k: get(k) for k in ("behavior.ema", "behavior.distill", "behavior.newest_first_epochs",
+                                          "state.distill") if get(k)})   # ours, when on
     if out.get("behavior.epochs") is not None:
         out.pop("behavior.steps", None)          # epochs size the behaviour phase; its steps are moot
     return {k: int(v) if isinstance(v, float) and v.is_integer() else v for k, v in out.items()}
