@@ -155,4 +155,6 @@ def test_the_budget_line_names_our_options_only_where_they_are_on():
     on = {**base, "behavior": {**base["behavior"], "distill": True, "ema": 0.999, "newest_first_epochs": 48.0}}
     assert _budget(on)["behavior.distill"] is True and _budget(on)["behavior.ema"] == 0.999
     assert _budget(on)["behavior.newest_first_epochs"] == 48
+    assert "replay.pseudo_ratio" not in _budget({**base, "replay": {"steps": 25, "pseudo_ratio": 1.0}})
+    assert _budget({**base, "replay": {"steps": 25, "pseudo_ratio": 0.5}})["replay.pseudo_ratio"] == 0.5
     assert "state.distill" not in _budget(on)
