@@ -46,6 +46,7 @@ critic:
   lr: 1.0e-3
   batch_size: 256
   steps: 10000                # about 100 epochs over a 25k dataset
+  warm_steps: null            # ours: steps of every later task's warm critic; null = steps (docs/learner.md)
   distill_lambda: 1.0
   gamma: 0.99
   std_floor: 0.1

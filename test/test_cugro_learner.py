@@ -176,6 +176,25 @@ def test_value_iterations_retarget_and_refit(datasets):
     assert np.any(planned > mc + 1e-6)
 
 
+@pytest.mark.parametrize("method", ["cugro", "finetune"])
+def test_warm_steps_apply_to_every_task_after_the_first(datasets, method):
+    """`critic.warm_steps` (ours): the critic of task K > 0 starts from task K-1's and takes that many steps;
+    task 0 and multitask (which starts afresh) keep `critic.steps`."""
+    learner = _run(method, datasets, 3, {"critic.steps": 30, "critic.warm_steps": 7})
+    assert [h["phases"]["critic"]["critic_fit"]["steps"] for h in learner.history] == [30, 7, 7]
+    joint = _run("multitask", datasets, 2, {"critic.steps": 30, "critic.warm_steps": 7})
+    assert joint.history[-1]["phases"]["critic"]["critic_fit"]["steps"] == 30
+    assert [h["phases"]["critic"]["critic_fit"]["steps"]
+            for h in _run(method, datasets, 2, {"critic.steps": 30}).history] == [30, 30]   # null: the paper
+
+
+def test_warm_steps_must_not_be_negative():
+    from cugro_ros.core.cugro.config import ConfigError
+
+    with pytest.raises(ConfigError, match="critic.warm_steps"):
+        load_config("test", {"critic.warm_steps": -1})
+
+
 def test_device_setting_is_checked():
     from cugro_ros.core.cugro.config import ConfigError
 

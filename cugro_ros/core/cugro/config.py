@@ -90,6 +90,10 @@ class CriticConfig:
     batch_size: int = 4096       # paper: 4096
     steps: int = 1000
     epochs: float | None = None  # paper: 100 passes over D_K
+    # ours: gradient steps on every task after the first, whose critic starts from the previous task's
+    # (not multitask, which starts afresh); null = `steps` / `epochs` as on the first task (the paper).
+    # docs/learner.md, "A warm critic".
+    warm_steps: int | None = None
     pseudo_batch_size: int | None = None  # pseudo pairs per old task per step; null = batch_size
     distill_lambda: float = 1.0  # lambda in front of the distillation sum (reference 1)
     gamma: float = 0.99          # discount of the Monte-Carlo targets
@@ -277,6 +281,7 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
     _check(k.batch_size >= 1, source, "critic.batch_size", "must be >= 1")
     _check(k.steps >= 0, source, "critic.steps", "must be >= 0")
     _check(k.epochs is None or k.epochs > 0, source, "critic.epochs", "must be > 0 or null")
+    _check(k.warm_steps is None or k.warm_steps >= 0, source, "critic.warm_steps", "must be >= 0 or null")
     _check(k.pseudo_batch_size is None or k.pseudo_batch_size >= 1, source, "critic.pseudo_batch_size",
            "must be >= 1 or null")
     _check(k.distill_lambda >= 0, source, "critic.distill_lambda", "must be >= 0")

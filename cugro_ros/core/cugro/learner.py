@@ -455,6 +455,8 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
                                self._tensor(replay["labels"][rows])))
         plan = batch_plan(c.batch_size, c.lr, self.config.distributed, self.dist.world_size, "critic.batch_size")
         steps = steps_for(c.steps, c.epochs, len(dataset), plan.global_batch)
+        if c.warm_steps is not None and position > 0 and not self.method.joint:
+            steps = c.warm_steps     # the critic starts from task K-1's: docs/learner.md, "A warm critic"
         fits: list[FitStats] = []
         for iteration in range(1, c.value_iterations + 1):
             if iteration > 1:   # SfBC in-sample planning: re-target head K with V from the current models
