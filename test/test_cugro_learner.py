@@ -179,13 +179,17 @@ def test_value_iterations_retarget_and_refit(datasets):
 @pytest.mark.parametrize("method", ["cugro", "finetune"])
 def test_warm_steps_apply_to_every_task_after_the_first(datasets, method):
     """`critic.warm_steps` (ours): the critic of task K > 0 starts from task K-1's and takes that many steps;
-    task 0 and multitask (which starts afresh) keep `critic.steps`."""
+    task 0 keeps `critic.steps`."""
     learner = _run(method, datasets, 3, {"critic.steps": 30, "critic.warm_steps": 7})
     assert [h["phases"]["critic"]["critic_fit"]["steps"] for h in learner.history] == [30, 7, 7]
-    joint = _run("multitask", datasets, 2, {"critic.steps": 30, "critic.warm_steps": 7})
-    assert joint.history[-1]["phases"]["critic"]["critic_fit"]["steps"] == 30
     assert [h["phases"]["critic"]["critic_fit"]["steps"]
             for h in _run(method, datasets, 2, {"critic.steps": 30}).history] == [30, 30]   # null: the paper
+
+
+def test_warm_steps_leave_multitask_alone(datasets):
+    """Multitask starts afresh at its one stage (position > 0): it keeps `critic.steps`."""
+    joint = _run("multitask", datasets, 2, {"critic.steps": 30, "critic.warm_steps": 7})
+    assert joint.history[-1]["phases"]["critic"]["critic_fit"]["steps"] == 30
 
 
 def test_warm_steps_must_not_be_negative():
