@@ -158,3 +158,7 @@ def test_the_budget_line_names_our_options_only_where_they_are_on():
     assert "replay.pseudo_ratio" not in _budget({**base, "replay": {"steps": 25, "pseudo_ratio": 1.0}})
     assert _budget({**base, "replay": {"steps": 25, "pseudo_ratio": 0.5}})["replay.pseudo_ratio"] == 0.5
     assert "state.distill" not in _budget(on)
+    critic = {**base, "critic": {"steps": 16000, "warm_steps": None, "distill_lambda": 1.0}}
+    assert "critic.warm_steps" not in _budget(critic) and "critic.distill_lambda" not in _budget(critic)
+    warm = {**base, "critic": {"steps": 16000, "warm_steps": 4000, "distill_lambda": 4.0}}
+    assert _budget(warm)["critic.warm_steps"] == 4000 and _budget(warm)["critic.distill_lambda"] == 4

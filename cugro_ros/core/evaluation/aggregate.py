@@ -231,7 +231,9 @@ def _budget(config: Mapping[str, Any]) -> dict[str, Any]:
             "behavior.task_conditioned")
     out = {k: get(k) for k in keys if get(k) is not None}
     out.update({k: get(k) for k in ("behavior.ema", "behavior.distill", "behavior.newest_first_epochs",
-                                          "state.distill") if get(k)})   # ours, when on
+                                          "state.distill", "critic.warm_steps") if get(k)})   # ours, when on
+    if get("critic.distill_lambda") not in (None, 1, 1.0):
+        out["critic.distill_lambda"] = get("critic.distill_lambda")      # the paper's 1 goes unsaid
     if get("replay.pseudo_ratio") not in (None, 1, 1.0):
         out["replay.pseudo_ratio"] = get("replay.pseudo_ratio")          # the paper's 1 goes unsaid
     if out.get("behavior.epochs") is not None:
