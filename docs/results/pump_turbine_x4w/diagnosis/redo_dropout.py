@@ -1,6 +1,9 @@
 """Diagnostic only (not product code): redo_from.py with the behaviour model's task one-hot zeroed on a random
 fraction P of its training rows (condition dropout); acting and replay keep the one-hot.
-    python redo_dropout.py P START DATASETS_DIR OUT EPISODES SEED KEY=VALUE ...
+    python docs/results/pump_turbine_x4w/diagnosis/redo_dropout.py P START DATASETS_DIR OUT EPISODES SEED
+
+Run from the repository root (it runs redo_from.py beside it by that path). The screen in docs/pump_turbine.md:
+P 0.2, START runs/quality/pump_turbine_x4w/collect_0/seed_0/cugro/task_01, 20 episodes from 30000.
 """
 import runpy
 import sys
