@@ -232,10 +232,8 @@ def _budget(config: Mapping[str, Any]) -> dict[str, Any]:
     out = {k: get(k) for k in keys if get(k) is not None}
     out.update({k: get(k) for k in ("behavior.ema", "behavior.distill", "behavior.newest_first_epochs",
                                           "state.distill", "critic.warm_steps") if get(k)})   # ours, when on
-    if get("critic.distill_lambda") not in (None, 1, 1.0):
-        out["critic.distill_lambda"] = get("critic.distill_lambda")      # the paper's 1 goes unsaid
-    if get("replay.pseudo_ratio") not in (None, 1, 1.0):
-        out["replay.pseudo_ratio"] = get("replay.pseudo_ratio")          # the paper's 1 goes unsaid
+    out.update({k: get(k) for k in ("critic.distill_lambda", "replay.pseudo_ratio")
+                if get(k) not in (None, 1, 1.0)})                        # the paper's 1 goes unsaid
     if out.get("behavior.epochs") is not None:
         out.pop("behavior.steps", None)          # epochs size the behaviour phase; its steps are moot
     return {k: int(v) if isinstance(v, float) and v.is_integer() else v for k, v in out.items()}
