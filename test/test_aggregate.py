@@ -155,6 +155,8 @@ def test_the_budget_line_names_our_options_only_where_they_are_on():
     on = {**base, "behavior": {**base["behavior"], "distill": True, "ema": 0.999, "newest_first_epochs": 48.0}}
     assert _budget(on)["behavior.distill"] is True and _budget(on)["behavior.ema"] == 0.999
     assert _budget(on)["behavior.newest_first_epochs"] == 48
+    off, dropout = ({**base, "behavior": {**base["behavior"], "condition_dropout": p}} for p in (0.0, 0.2))
+    assert "behavior.condition_dropout" not in _budget(off) and _budget(dropout)["behavior.condition_dropout"] == 0.2
     assert "replay.pseudo_ratio" not in _budget({**base, "replay": {"steps": 25, "pseudo_ratio": 1.0}})
     assert _budget({**base, "replay": {"steps": 25, "pseudo_ratio": 0.5}})["replay.pseudo_ratio"] == 0.5
     assert "state.distill" not in _budget(on)

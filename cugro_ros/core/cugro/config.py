@@ -78,6 +78,10 @@ class GenerativeConfig:
     # behavior model only: True learns mu(a | s, k), the task's one-hot beside the state (not the paper's
     # mu(a | s)); pseudo actions of old task k and acting on task k condition on k. docs/learner.md.
     task_conditioned: bool = False
+    # behavior model only, ours: the task one-hot of this fraction of each batch's rows is zeroed, so one
+    # network also learns mu(a | s) over the union and shares it across tasks (acting and replay keep the
+    # one-hot); 0 = off. No effect on mu(a | s). docs/learner.md, "Condition dropout".
+    condition_dropout: float = 0.0
 
 
 @dataclass
@@ -272,6 +276,8 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
         _check(0 <= g.ema < 1, source, f"{name}.ema", "must be in [0, 1) (0 = off)")
         _check(g.newest_first_epochs >= 0, source, f"{name}.newest_first_epochs", "must be >= 0 (0 = off)")
     _check(c.state.newest_first_epochs == 0, source, "state.newest_first_epochs", "is a behavior-model option")
+    _check(0 <= c.behavior.condition_dropout < 1, source, "behavior.condition_dropout", "must be in [0, 1) (0 = off)")
+    _check(c.state.condition_dropout == 0, source, "state.condition_dropout", "is a behavior-model option")
     _check(not c.state.task_conditioned, source, "state.task_conditioned",
            "is a behavior-model option (the state model is always conditioned on the task)")
     k = c.critic

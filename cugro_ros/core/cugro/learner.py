@@ -330,12 +330,12 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
 
     def _fit_model(self, model, c, phase: str, label: str, data: tuple[torch.Tensor, ...], position: int,
                    precision: str | None = None, teacher: TeacherTargets | None = None, stage: str = "",
-                   epochs: float | None = None):
+                   epochs: float | None = None, loss_options: dict[str, Any] | None = None):
         """Train `model.loss(*data)` (state model: states, task ids; behavior and one-pass model: states,
         actions[, task ids]) with rank-sharded batches, seeded noise and DDP when distributed, in the
         precision of `precision` (default: `phase`), the replayed rows on `teacher`'s targets if given,
         for `epochs` passes if given (else the config's steps or epochs); `stage` names a second fit in
-        one phase (its own seeds). Returns the fit statistics."""
+        one phase (its own seeds); `loss_options` are passed to `model.loss`. Returns the fit statistics."""
         first = data[0]
         d = self.dist
         plan = batch_plan(c.batch_size, c.lr, self.config.distributed, d.world_size, f"{phase}.batch_size")
@@ -348,7 +348,9 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         def step():
             idx = sampler.next().to(self.device)
             with self._precision(precision or phase):   # the backward pass runs outside: fp32 weights and Adam
-                extra = {} if teacher is None else {"target": teacher.for_rows(idx)}
+                extra = dict(loss_options or {})
+                if teacher is not None:
+                    extra["target"] = teacher.for_rows(idx)
                 loss = run(lambda m: m.loss(*(x[idx] for x in data), generator=gen, shard=d.shard, **extra))
             return loss, len(idx)
 
@@ -400,15 +402,17 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         data = (self._tensor(s_norm), self._tensor(a_norm))
         if self.behavior.task_conditioned:
             data += (self._tensor(tasks, np.int64),)
+        options = {"condition_dropout": c.condition_dropout} if c.condition_dropout > 0 else None
         teacher = None
         if c.distill and progress.replay and self.method.state_source in ("generated", "noise"):
             teacher = self._behavior_teacher(s_raw, tasks, position, progress)   # before any step of this task
         if c.newest_first_epochs > 0 and progress.replay:   # ours: the new task alone first (real rows lead)
             real = tuple(x[:len(dataset)] for x in data)
             fn = self._fit_model(self.behavior, c, "behavior", "behavior model (newest task)", real, position,
-                                 stage="newest", epochs=c.newest_first_epochs)
+                                 stage="newest", epochs=c.newest_first_epochs, loss_options=options)
             stats.update(newest_first_fit=fn.to_dict())
-        fs = self._fit_model(self.behavior, c, "behavior", "behavior model", data, position, teacher=teacher)
+        fs = self._fit_model(self.behavior, c, "behavior", "behavior model", data, position, teacher=teacher,
+                             loss_options=options)
         stats.update(rows=int(len(data[0])), real_rows=int(len(dataset)), behavior_fit=fs.to_dict(),
                      distilled_rows=teacher.rows if teacher else 0)
         if self.one_pass is not None:   # ours: the same rows, the one-pass model (core/cugro/one_pass.py)

@@ -90,15 +90,23 @@ class BehaviorModel(nn.Module):
 
     def loss(self, states: Tensor, actions: Tensor, task_ids: Tensor | None = None,
              generator: torch.Generator | None = None, shard: tuple[int, int] = (0, 1),
-             target: NoiseTarget | None = None) -> Tensor:
+             target: NoiseTarget | None = None, condition_dropout: float = 0.0) -> Tensor:
         """DSM loss on this batch; `shard` = (rank, world_size) of a data-parallel global batch, `target` a
-        replacement of the regression target (see loss.py)."""
+        replacement of the regression target (see loss.py), `condition_dropout` the fraction of rows whose task
+        one-hot is zeroed (task-conditioned models only; ours)."""
         self._check("states", states, self.state_dim)
         self._check("actions", actions, self.action_dim)
         if states.shape[0] != actions.shape[0]:
             raise ValueError(f"BehaviorModel.loss: {states.shape[0]} states but {actions.shape[0]} actions")
-        return noise_prediction_loss(self.net, self.schedule, actions, self.condition(states, task_ids),
-                                     generator, shard, target)
+        cond = self.condition(states, task_ids)
+        if condition_dropout > 0 and self.task_conditioned:
+            # drawn for the whole global batch, like t and z, so every rank drops the rows one process would
+            n, (rank, world) = cond.shape[0], shard
+            drop = torch.rand(n * world, generator=generator, device=cond.device)[rank * n:(rank + 1) * n]
+            keep = torch.ones_like(cond)
+            keep[drop < condition_dropout, self.state_dim:] = 0
+            cond = cond * keep
+        return noise_prediction_loss(self.net, self.schedule, actions, cond, generator, shard, target)
 
     def sample(self, states: Tensor, steps: int = DEFAULT_STEPS, solver: str | Solver = DEFAULT_SOLVER,
                generator: torch.Generator | None = None, num_per_state: int = 1, clip: bool = True,
