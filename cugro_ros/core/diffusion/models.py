@@ -103,9 +103,8 @@ class BehaviorModel(nn.Module):
             # drawn for the whole global batch, like t and z, so every rank drops the rows one process would
             n, (rank, world) = cond.shape[0], shard
             drop = torch.rand(n * world, generator=generator, device=cond.device)[rank * n:(rank + 1) * n]
-            keep = torch.ones_like(cond)
-            keep[drop < condition_dropout, self.state_dim:] = 0
-            cond = cond * keep
+            cond = cond.clone()
+            cond[drop < condition_dropout, self.state_dim:] = 0
         return noise_prediction_loss(self.net, self.schedule, actions, cond, generator, shard, target)
 
     def sample(self, states: Tensor, steps: int = DEFAULT_STEPS, solver: str | Solver = DEFAULT_SOLVER,
