@@ -12,13 +12,17 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST OMP_NUM_THREADS=1
 RECIPE=(--family pump_turbine --tasks 4 --datasets $DATA --config cpu --set behavior.epochs=96
         --set critic.steps=16000 --set critic.warm_steps=4000 --set behavior.distill=true
         --episodes 20 --eval-seed 30000 --seeds 0 --methods cugro --no-tensorboard --quiet)
+# NAME KEY=VALUE...: continue the base run's task_00 into $ROOT/NAME under the overrides
+redo() {
+  mkdir -p "$ROOT/$1"
+  python docs/results/pump_turbine_x4w/diagnosis/redo_from.py \
+    $ROOT/base/collect_0/seed_0/cugro/task_00 $DATA "$ROOT/$1" 20 30000 "${@:2}"
+}
 case $1 in
   base)     ROS_DOMAIN_ID=70 python -m cugro_ros.cli benchmark-continual "${RECIPE[@]}" --set state.steps=3000 \
               --out $ROOT/base ;;   # stop it once $ROOT/base/collect_0/seed_0/cugro/task_00 exists
-  ratio2)   mkdir -p $ROOT/ratio2; ROS_DOMAIN_ID=71 python docs/results/pump_turbine_x4w/diagnosis/redo_from.py \
-              $ROOT/base/collect_0/seed_0/cugro/task_00 $DATA $ROOT/ratio2 20 30000 replay.pseudo_ratio=2.0 ;;
-  statedistill) mkdir -p $ROOT/statedistill; ROS_DOMAIN_ID=72 python docs/results/pump_turbine_x4w/diagnosis/redo_from.py \
-              $ROOT/base/collect_0/seed_0/cugro/task_00 $DATA $ROOT/statedistill 20 30000 state.distill=true ;;
+  ratio2)   ROS_DOMAIN_ID=71 redo ratio2 replay.pseudo_ratio=2.0 ;;
+  statedistill) ROS_DOMAIN_ID=72 redo statedistill state.distill=true ;;
   state12k) ROS_DOMAIN_ID=74 python -m cugro_ros.cli benchmark-continual "${RECIPE[@]}" --set state.steps=12000 \
               --out $ROOT/state12k ;;
   *) echo "usage: screen_s0.sh base|ratio2|statedistill|state12k" >&2; exit 2 ;;
