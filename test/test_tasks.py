@@ -47,6 +47,30 @@ def test_reference_lists():
         reference_tasks("hopper_vel", 99)
 
 
+@pytest.mark.parametrize("n", [0, -1, 2.0, True])
+def test_a_task_count_below_one_is_refused_not_sliced(n):
+    # reference[:-1] would quietly be every task but the last, [:0] none
+    with pytest.raises(TaskSpecError, match="number of tasks must be an integer >= 1"):
+        reference_tasks("halfcheetah_vel", n)
+    with pytest.raises(TaskSpecError, match="number of tasks must be an integer >= 1"):
+        sample_tasks("halfcheetah_vel", n, seed=3)
+    assert len(reference_tasks("halfcheetah_vel", np.int64(2))) == 2
+
+
+@pytest.mark.parametrize("argv", [["tasks", "nosuch"], ["tasks", "halfcheetah_vel", "-n", "-1"],
+                                  ["tasks", "halfcheetah_vel", "--horizon", "0"],
+                                  ["collect", "--family", "pump_turbine", "--tasks", "0", "--out", "unused"]])
+def test_cli_refuses_a_bad_family_or_count_with_a_message(argv, capsys, tmp_path, monkeypatch):
+    from cugro_ros.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith(f"cugro {argv[0]}: ") and "Traceback" not in captured.err
+    assert not (tmp_path / "unused").exists()
+
+
 @pytest.mark.parametrize(
     "data, field",
     [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 NAME = "tasks"
 HELP = "list task families, or print a family's reference/sampled task specs as JSON lines"
@@ -17,17 +18,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cugro_ros.core.tasks import FAMILIES, get_family
+    from cugro_ros.core.tasks import FAMILIES, TaskSpecError, get_family
 
     if not args.family:
         for family in FAMILIES.values():
             print(f"{family.name:16s} {family.env_id:15s} {family.doc}")
         return 0
-    family = get_family(args.family)
-    if args.sample_seed is None:
-        specs = family.reference_tasks(args.n, args.horizon)
-    else:
-        specs = family.sample(args.n or 5, args.sample_seed, args.horizon)
+    try:
+        family = get_family(args.family)
+        if args.sample_seed is None:
+            specs = family.reference_tasks(args.n, args.horizon)
+        else:
+            specs = family.sample(5 if args.n is None else args.n, args.sample_seed, args.horizon)
+    except TaskSpecError as exc:
+        print(f"cugro {NAME}: {exc}", file=sys.stderr)
+        return 2
     for spec in specs:
         print(spec.to_json())
     return 0

@@ -185,13 +185,21 @@ class TaskFamily:
     def spec(self, index: int, params: dict[str, Any], horizon: int = DEFAULT_HORIZON) -> TaskSpec:
         return TaskSpec(self.name, index, dict(params), horizon)
 
+    def _count(self, n: Any) -> int:
+        # A slice would take 0 or a negative count quietly ([:-1] is all but the last task).
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise TaskSpecError(f"{self.name}: the number of tasks must be an integer >= 1, got {n!r}")
+        return int(n)
+
     def sample(self, n: int, seed: int, horizon: int = DEFAULT_HORIZON) -> list[TaskSpec]:
         """`n` task specs drawn with `np.random.default_rng(seed)`: the same seed, the same tasks."""
+        n = self._count(n)
         rng = np.random.default_rng(seed)
         return [self.spec(i, {p.name: p.sample(rng) for p in self.params}, horizon) for i in range(n)]
 
     def reference_tasks(self, n: int | None = None, horizon: int = DEFAULT_HORIZON) -> list[TaskSpec]:
         """The family's explicit task list (first `n`)."""
+        n = None if n is None else self._count(n)
         chosen = self.reference if n is None else self.reference[:n]
         if n is not None and n > len(self.reference):
             raise TaskSpecError(f"{self.name} has {len(self.reference)} reference tasks, asked for {n}")
