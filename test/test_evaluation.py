@@ -145,6 +145,12 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     capsys.readouterr()
     assert cugro_main(["evaluate", str(out), "--episodes", "1", "--candidates", "1"]) == 2
     assert "acting.num_selected" in capsys.readouterr().err
+    assert cugro_main(["evaluate", str(out), "--episodes", "1", "--seed", "-5"]) == 2   # was gymnasium's traceback
+    assert "--seed must be >= 0" in capsys.readouterr().err
+    from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
+
+    with pytest.raises(ValueError, match="seed >= 0"):
+        evaluate_checkpoint(out / "task_01", 1, -5)
     assert cugro_main(["train", "--config", "test", "--set", "critic.stepz=1", "--out", str(out), *files]) == 2
     assert "unknown key 'critic.stepz'" in capsys.readouterr().err
     assert cugro_main(["evaluate", str(tmp_path)]) == 2

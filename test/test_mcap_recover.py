@@ -116,6 +116,19 @@ def test_cli_recover_in_place_and_info(tmp_path: Path, capsys):
     assert not list(tmp_path.glob(".*partial*"))
 
 
+def test_cli_info_names_each_bad_file_once_and_goes_on(tmp_path: Path, capsys):
+    (tmp_path / "text.mcap").write_text("root:x:0:0\n")
+    killed_file(tmp_path / "k.mcap", 260, 50)
+    missing = tmp_path / "missing.mcap"
+    assert cugro(["dataset", "info", str(missing), str(tmp_path / "text.mcap"), str(tmp_path / "k.mcap")]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3 and all(line.startswith("cugro dataset info: ") for line in lines), lines
+    for line, name in zip(lines, ["missing.mcap", "text.mcap", "k.mcap"], strict=True):
+        path = str(tmp_path / name)
+        assert path in line and f"{path}: {path}" not in line, line   # once as the subject (k: also in its hint)
+    assert "cugro dataset recover" in lines[2]
+
+
 def test_cli_export_npz(tmp_path: Path):
     w = DatasetWriter(tmp_path / "f.mcap", SPEC)
     w.write_task()

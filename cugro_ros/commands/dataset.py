@@ -67,8 +67,9 @@ def _info(args: argparse.Namespace) -> int:
                 ds = read_dataset(path)
                 info["check"] = {"transitions": len(ds), "episodes": int(len(set(ds.episode.tolist()))),
                                  "seq_gaps": ds.metadata["per_file"][0]["seq_gaps"]}
-        except DatasetError as exc:
-            print(f"{path}: {exc}", file=sys.stderr)
+        except DatasetError as exc:   # the reader's errors name the file; the rest get it here
+            print(f"cugro dataset info: {exc}" if str(path) in str(exc) else f"cugro dataset info: {path}: {exc}",
+                  file=sys.stderr)
             status = 1
             continue
         if args.json:

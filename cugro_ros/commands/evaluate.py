@@ -38,6 +38,9 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes is not None and args.episodes < 1:
         print("cugro evaluate: --episodes must be >= 1", file=sys.stderr)
         return 2
+    if args.seed is not None and args.seed < 0:
+        print("cugro evaluate: --seed must be >= 0 (episode e is reset with seed + e)", file=sys.stderr)
+        return 2
     try:
         path = latest_checkpoint(args.checkpoint)
         result = evaluate_checkpoint(path, args.episodes, args.seed, True if args.deterministic else None,

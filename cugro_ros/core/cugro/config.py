@@ -333,6 +333,7 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
            f"must be one of {list(POLICY_FRAMES)}, got {c.normalization.policy_frame!r}")
     e = c.evaluation
     _check(e.episodes >= 1, source, "evaluation.episodes", "must be >= 1")
+    _check(e.seed >= 0, source, "evaluation.seed", "must be >= 0 (episode e is reset with seed + e)")
     d = c.distributed
     _check(d.batch_mode in BATCH_MODES, source, "distributed.batch_mode",
            f"must be one of {list(BATCH_MODES)}, got {d.batch_mode!r}")

@@ -51,6 +51,8 @@ def run_episodes(policy: BatchPolicy, spec: TaskSpec, task_index: int, episodes:
 def evaluate_policy(policy, episodes: int, seed: int, deterministic: bool = False,
                     tasks: list[int] | None = None) -> dict[str, Any]:
     """Every learned task (or `tasks`) of a `CuGROPolicy`: per-task mean return and normalised score."""
+    if episodes < 1 or seed < 0:   # gymnasium refuses a negative reset seed only after the policy loaded
+        raise ValueError(f"episodes must be >= 1 and the seed >= 0, got {episodes} episodes from seed {seed}")
     tasks = list(range(policy.num_tasks)) if tasks is None else tasks
     out: dict[str, Any] = {"tasks": [], "returns": [], "scores": [], "episode_returns": [], "seconds": []}
     for k in tasks:
