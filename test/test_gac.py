@@ -114,6 +114,17 @@ def test_the_agent_benchmark_writes_curves_and_resumes(tmp_path, capsys):
     assert cugro_main([*args[:4], "gan", *args[5:]]) == 2
 
 
+@pytest.mark.parametrize("env, message", [("NoSuchEnv-v0", "doesn't exist"),
+                                          ("Pendulum-v99", "version"),
+                                          ("CartPole-v1", "need a Box (continuous) action space")])
+def test_the_agent_benchmark_refuses_an_env_it_cannot_run_with_a_message(tmp_path, capsys, env, message):
+    out = tmp_path / "bench"
+    assert cugro_main(_benchmark_args(out, env, "td3", steps=20, eval_every=20)) == 2   # was a gymnasium traceback
+    err = capsys.readouterr().err
+    assert err.startswith(f"cugro agent-benchmark: --env '{env}': ") and message in err, err
+    assert not out.exists()
+
+
 def test_the_agent_benchmark_runs_on_a_task_of_the_suite(tmp_path, capsys):
     out = tmp_path / "suite"
     args = _benchmark_args(out, "halfcheetah_vel:1", "td3", steps=40, eval_every=40)

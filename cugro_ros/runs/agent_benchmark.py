@@ -57,7 +57,15 @@ def make_benchmark_env(env_id: str):
 
     family, sep, index = env_id.partition(":")
     if not sep or family not in FAMILIES:
-        return gym.make(env_id)
+        try:
+            env = gym.make(env_id)
+        except gym.error.Error as exc:   # NameNotFound, VersionNotFound, a missing extra (box2d)...
+            raise ValueError(f"--env {env_id!r}: {exc}") from None
+        if not isinstance(env.action_space, gym.spaces.Box):
+            env.close()
+            raise ValueError(f"--env {env_id!r}: the agents need a Box (continuous) action space, "
+                             f"it has {env.action_space}")
+        return env
     specs = reference_tasks(family)
     if not index.isdigit() or int(index) >= len(specs):
         raise ValueError(f"{env_id!r}: {family} has reference tasks 0..{len(specs) - 1}")
