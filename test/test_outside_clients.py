@@ -351,3 +351,26 @@ def test_a_damaged_checkpoint_at_start_up_is_one_line_naming_the_file(run_dir, t
     assert code == 1, out
     assert "Traceback" not in out and f"checkpoint {bad} failed to load" in out, out
     assert len([line for line in out.splitlines() if "failed to load" in line]) == 1, out
+
+
+# One bad start-up value per node, typed by hand after `ros2 run`: out of a declared range, of another type,
+# or refused by our own checks. Each is one line naming the parameter and the node's exit code, no traceback
+# (the learner's refused profile raised AttributeError from its shutdown; rclpy's range and type refusals were
+# tracebacks in the policy, learner and recorder).
+@pytest.mark.parametrize("executable, value, named, code", [
+    ("learner", "config:=no_such_profile", "unknown config profile 'no_such_profile'", 1),
+    ("learner", "progress_period_s:=-1.0", "progress_period_s", 1),
+    ("policy", "num_candidates:=-1", "num_candidates", 1),
+    ("policy", "num_candidates:=many", "expecting type 'INTEGER'", 1),
+    ("recorder", "chunk_transitions:=0", "chunk_transitions", 2),
+    ("simulator", "rate_hz:=50", "expecting type 'DOUBLE'", 1),
+    ("collector", "seed:=abc", "expecting type 'INTEGER'", 1),
+])
+def test_a_bad_start_up_value_is_one_line_and_the_exit_code(tmp_path, executable, value, named, code):
+    node = NodeProcess(executable, "-p", value, cwd=tmp_path, log=tmp_path / f"{executable}.log")
+    got = node.wait(60)
+    out = node.output()
+    assert got == code, out
+    assert "Traceback" not in out and named in out, out
+    line = next(line for line in out.splitlines() if named in line)
+    assert line.startswith(f"{executable}: invalid "), out

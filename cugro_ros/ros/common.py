@@ -23,6 +23,7 @@ import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterException, InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -224,6 +225,11 @@ class NodeParameters(Generic[P]):
             self._apply(old, new, derived, {p.name for p in params})
 
 
+# rclpy's refusals of a -p / --params-file value by a declared descriptor (range, type).
+STARTUP_PARAMETER_ERRORS: tuple[type[Exception], ...] = (InvalidParameterException, InvalidParameterTypeException,
+                                                         InvalidParameterValueException)
+
+
 def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type[Exception], ...],
              error_exit_code: int = 1, *, args: list[str] | None = None,
              error_label: str = "invalid configuration", init_kwargs: Mapping[str, Any] | None = None,
@@ -235,7 +241,9 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
 
     `keep_spinning(node)`: spin_once (0.1 s) while it and rclpy.ok() hold instead of executor.spin().
     A `config_errors` exception (a bad value given at start: -p / --params-file) is reported on stderr as
-    "<name>: <error_label>: <message>", without a traceback, and gives `error_exit_code`.
+    "<name>: <error_label>: <message>", without a traceback, and gives `error_exit_code`; so is rclpy's
+    refusal, while the node is built, of a value outside a declared range or of another type
+    (`STARTUP_PARAMETER_ERRORS`), whatever `config_errors` lists.
     Shutdown race: on SIGINT/SIGTERM rclpy's handler shuts the context down, possibly while a callback is
     publishing (RCLError/InvalidHandle: "context is invalid") or while the executor takes a message
     (pybind's RuntimeError "Unable to convert call argument '0' to Python object", seen under load).
@@ -272,7 +280,9 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
                 executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except config_errors as exc:
+    except (*config_errors, *STARTUP_PARAMETER_ERRORS) as exc:
+        if node is not None and not isinstance(exc, config_errors):
+            raise                               # not a value given at start: a bug, with its traceback
         print(f"{name}: {error_label}: {exc}", file=sys.stderr)
         return error_exit_code
     except RuntimeError as exc:

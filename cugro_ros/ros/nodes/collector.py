@@ -33,7 +33,6 @@ from typing import Any
 import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64MultiArray, String
@@ -481,7 +480,7 @@ def main(args: list[str] | None = None) -> int:
 
     Exit 1 on an invalid start-up configuration (-p / --params-file) or when a task failed.
     """
-    return common.run_node("collector", CollectorNode, (ConfigError, TaskSpecError, ParameterException), 1,
+    return common.run_node("collector", CollectorNode, (ConfigError, TaskSpecError), 1,
                            args=args, keep_spinning=lambda node: not node.finished,
                            exit_code=lambda node: 0 if node is None or not node._counts["failed_tasks"] else 1)
 

@@ -75,6 +75,8 @@ class LearnerNode(Node):
 
     def __init__(self, **node_kwargs: Any):
         super().__init__("learner", **node_kwargs)
+        self.recording = None                      # shutdown() reads both, also when a parameter is refused
+        self.worker: Worker | None = None
         try:
             self._node_params = self._declare_parameters()
             self._setup = check_params(self._params)
@@ -93,7 +95,6 @@ class LearnerNode(Node):
         self.pending: list[dict[str, Any]] = []    # ledger: paths, spec, source (the job in progress first)
         self.job: dict[str, Any] | None = None     # {id, entry, started, progress}
         self._job_ids = 0
-        self.worker: Worker | None = None
         self.state = self.STARTING
         self._load_ledger()
 
@@ -104,7 +105,6 @@ class LearnerNode(Node):
         self.create_subscription(String, LEARN_TOPIC, self._on_learn_request, REQUEST_QOS)
         self.create_service(Trigger, "~/cancel", self._on_cancel)
         self._stream: deque[tuple[int, bytes, int]] = deque()
-        self.recording = None
         if self._params.mode == "stream":
             self._last_stream_time = 0.0
             self._start_recording()

@@ -39,7 +39,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -510,7 +509,7 @@ class SimulatorNode(Node):
 def main(args: list[str] | None = None) -> int:
     """Init, spin until SIGINT/SIGTERM (rclpy's handlers shut the context down), exit 0."""
     # A bad value given at start (-p / --params-file): said on stderr, exit 1.
-    return common.run_node("simulator", SimulatorNode, (ConfigError, TaskSpecError, ParameterException), 1,
+    return common.run_node("simulator", SimulatorNode, (ConfigError, TaskSpecError), 1,
                            args=args)
 
 
