@@ -239,3 +239,44 @@ def test_loop_replays_until_sigint_and_stops_cleanly(rclpy_context, tmp_path: Pa
     _, rows = recorded_payloads(path)
     got = [b for _, b in sink.transitions]
     assert got[:20] == rows + rows                                  # round after round, in recorded order
+
+
+def test_an_interrupted_replay_reports_the_messages_it_sent(rclpy_context, tmp_path: Path):
+    import signal
+
+    ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=400)[0], 300, seed=6)
+    path = write_dataset(tmp_path / "paced.mcap", ds)
+    sink = Sink(rclpy_context, prefix="/interrupt_test/")
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(sink)
+    proc = replay(str(path), "--rate", "0.5", "--linger", "0", "--remap", "/transition:=/interrupt_test/transition",
+                  "--remap", "/task:=/interrupt_test/task")
+    try:
+        deadline = time.monotonic() + 60
+        while len(sink.transitions) < 20 and time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.01)
+        received = len(sink.transitions)
+        assert 20 <= received < 300, proc.stdout.read() if proc.poll() is not None else "too slow"
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sink.destroy_node()
+    assert proc.returncode == 0, out
+    reported = int(out.split("interrupted after ")[1].split()[0])
+    assert received <= reported < 301, out    # counted as sent, not per finished file (it said 0 mid-file)
+
+
+def test_a_topic_it_does_not_have_or_a_zero_count_is_refused_before_anything_goes_out(dataset_file: Path):
+    proc = replay(str(dataset_file), "--topics", "/transition", "/trasition", "--wait-subscribers", "0",
+                  "--linger", "0")
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1, out
+    assert "--topics /trasition: not recorded in this file (it has /task and /transition)" in out, out
+    assert "published" not in out
+    # --ack-batch 0 was a ZeroDivisionError after the first message
+    for flag, value in (("--ack-batch", "0"), ("--depth", "0"), ("--wait-subscribers", "-1")):
+        proc = replay(str(dataset_file), "--fast", flag, value)
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode == 2 and f"argument {flag}: {value} is not >= " in out, out

@@ -160,6 +160,10 @@ class _Replayer:
             task_meta = f.metadata_dict().get("cugro_task", {})
             tr = find_channel(f, msg_defs.FLOAT64_MULTI_ARRAY, task_meta.get("transition_topic"), "/transition")
             task = find_channel(f, msg_defs.STRING, task_meta.get("task_topic"), "/task")
+            unknown = sorted((self.topics or set()) - {task.topic, tr.topic})
+            if unknown:   # a typo would replay nothing and report success
+                raise ValueError(f"{path}: --topics {' '.join(unknown)}: not recorded in this file "
+                                 f"(it has {task.topic} and {tr.topic})")
             task_pub = self.publisher(task.topic, msg_defs.STRING,
                                       parse_qos_yaml(task.metadata.get("offered_qos_profiles", "")))
             tr_pub = self.publisher(tr.topic, msg_defs.FLOAT64_MULTI_ARRAY,
@@ -211,6 +215,7 @@ class _Replayer:
                     if send_task:
                         task_pub.publish(tasks[k][1])
                         sent += 1
+                        self.published += 1
                     k += 1
 
             # the task message first; after an offset, the newest one recorded before it
@@ -227,13 +232,13 @@ class _Replayer:
                     paced = True
                     tr_pub.publish(rows[i].tobytes())
                     sent += 1
+                    self.published += 1   # as it goes: an interrupted replay reports what went out
                     if self.args.fast and sent % self.args.ack_batch == 0:
                         self.wait_acked()
                 progress(len(rows))
             publish_task(None)
             if t_last is not None:
                 self.publish_clock(t_last, force=True)
-        self.published += sent
         return sent
 
 
@@ -274,7 +279,7 @@ def replay(args: argparse.Namespace) -> int:
         replayer.wait_acked()
         elapsed = time.monotonic() - started
         print(f"published {replayer.published} messages from {len(args.files)} file(s) in {elapsed:.2f} s "
-              f"({total / max(elapsed, 1e-9):.0f} transitions/s)"
+              f"({replayer.published / max(elapsed, 1e-9):.0f} messages/s)"
               + (f"; {replayer.skipped} transition(s) with bad values not published "
                  f"({dict(replayer.skipped_reasons)})" if replayer.skipped else ""))
         time.sleep(max(0.0, args.linger))
