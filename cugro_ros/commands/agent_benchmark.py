@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from cugro_ros.commands.arguments import output_dir
+
 NAME = "agent-benchmark"
 HELP = "GAC (IQN / AIQN actor), TD3 and SAC on one gymnasium env over seeds: learning curves (JSON + PNG)"
 
@@ -25,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KIND.KEY=VALUE",
                         help="a hyperparameter on top of the profile's, e.g. --set gac.exploration=ou (repeatable; "
                         "KIND one of gac, td3, sac)")
-    parser.add_argument("--out", required=True, help="output directory (re-running resumes)")
+    parser.add_argument("--out", type=output_dir, required=True, help="output directory (re-running resumes)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from cugro_ros.commands.arguments import output_dir
 from cugro_ros.commands.train import add_common_config_arguments, load_config_from_args
 
 NAME = "benchmark-continual"
@@ -16,7 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tasks", type=int, default=4, help="number of tasks (the family's reference list)")
     parser.add_argument("--methods", default="cugro,oracle,finetune,noise,multitask",
                         help="comma-separated: cugro, cugro_paper, no_distill, noise, oracle, finetune, multitask")
-    parser.add_argument("--out", required=True, help="benchmark directory (re-running resumes)")
+    parser.add_argument("--out", type=output_dir, required=True, help="benchmark directory (re-running resumes)")
     parser.add_argument("--datasets", default=None, help="reuse the datasets in this directory instead of collecting")
     parser.add_argument("--collect-profile", default="cpu", help="collection profile when collecting (default: cpu)")
     parser.add_argument("--collect-jobs", type=int, default=1, help="parallel collection processes (default: 1)")

@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from cugro_ros.commands.arguments import at_least, output_dir
+
 # core.agents.AGENTS' keys, spelled out so that building the CLI does not import torch (a test checks them)
 AGENT_KINDS = ("sac", "td3", "gac", "dqn", "q_learning", "sarsa", "ac", "ppo", "trpo", "pid", "hysteresis")
 
@@ -29,9 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--horizon", type=int, default=200, help="episode horizon")
     parser.add_argument("--profile", default="cpu", help="collection profile: a name (config/collect_<name>.yaml:"
                         " test, demo, cpu, paper) or a YAML path")
-    parser.add_argument("--out", required=True, help="output directory: one dataset file per task")
+    parser.add_argument("--out", type=output_dir, required=True, help="output directory: one dataset file per task")
     parser.add_argument("--seed", type=int, default=0, help="base seed (task k uses seed + 100000 k)")
-    parser.add_argument("--jobs", type=int, default=1, help="tasks collected in parallel (one process and one "
+    parser.add_argument("--jobs", type=at_least(1), default=1, help="tasks collected in parallel (one process and one "
                         "torch thread each)")
     parser.add_argument("--steps", type=int, default=None, help="override the profile's steps per task")
     parser.add_argument("--warmup-steps", type=int, default=None, help="override the profile's warm-up steps")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from cugro_ros.commands.arguments import output_dir
+
 NAME = "pipeline"
 HELP = ("run the continual pipeline: simulator, collector, recorder, learner and policy nodes as processes; "
         "collect, record, learn at each switch, hot-reload, evaluate closed loop over topics")
@@ -14,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pipeline profile: a ROS parameter file with sections pipeline, simulator, collector, "
                         "recorder, learner, eval/simulator, eval/policy (default: config/pipeline_default.yaml; "
                         "also: pipeline_quick.yaml, pipeline_test.yaml, or a profile name: default, quick, test)")
-    parser.add_argument("--out", default=None,
+    parser.add_argument("--out", type=output_dir, default=None,
                         help="run directory (datasets/, checkpoints/, logs/, results.json, PNGs); default: the "
                         "profile's pipeline.out_dir/<timestamp>. An existing run directory is refused.")
     parser.add_argument("--namespace", default="",

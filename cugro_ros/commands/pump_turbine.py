@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from cugro_ros.commands.arguments import output_dir
+
 NAME = "pump-turbine"
 HELP = ("the pump-turbine blow-out plant (seed 002): calibrate the model against the thesis's Table 6, train "
         "the thesis's agents on it, run its studies")
@@ -32,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     st = sub.add_parser("study", help="run one of the thesis's studies over seeds (resumable) and write "
                         "OUT/study.json and PNG plots")
     st.add_argument("name", choices=STUDIES)
-    st.add_argument("--out", required=True)
+    st.add_argument("--out", type=output_dir, required=True)
     st.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
     st.add_argument("--episodes", type=int, default=500, help="episodes per run (default 500)")
     st.add_argument("--continuous-episodes", type=int, default=None,

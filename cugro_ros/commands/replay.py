@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from cugro_ros.commands.arguments import at_least
+
 NAME = "replay"
 HELP = "publish recorded dataset files back onto their topics (recorded QoS, order and rate, or --fast)"
 
@@ -18,19 +20,6 @@ def _bounded(low: float, high: float, *, low_open: bool = False):
             raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
         if not (math.isfinite(value) and (value > low if low_open else value >= low) and value <= high):
             raise argparse.ArgumentTypeError(f"{text} is not in {'(' if low_open else '['}{low:g}, {high:g}]")
-        return value
-    return parse
-
-
-def _count(low: int):
-    """An argparse type: an integer >= low (--ack-batch 0 divided by zero, a depth of 0 is no queue)."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"'{text}' is not an integer") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"{text} is not >= {low}")
         return value
     return parse
 
@@ -51,17 +40,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clock", type=_bounded(0.0, 1e4, low_open=True), nargs="?", const=40.0, default=None,
                         metavar="HZ", help="publish the recorded time on /clock (rosgraph_msgs/Clock), HZ times per "
                         "second (default 40), for nodes with use_sim_time")
-    parser.add_argument("--wait-subscribers", type=_count(0), default=1, metavar="N",
+    parser.add_argument("--wait-subscribers", type=at_least(0), default=1, metavar="N",
                         help="wait for N subscribers on the transition and the task topic before starting "
                         "(default 1; 0: none)")
     parser.add_argument("--wait-timeout", type=_bounded(0.0, 86400.0), default=10.0,
                         help="seconds to wait for them (then go on)")
     parser.add_argument("--settle", type=_bounded(0.0, 3600.0), default=0.5,
                         help="seconds to wait after the subscribers matched")
-    parser.add_argument("--ack-batch", type=_count(1), default=500, help="--fast: messages between waits for acks")
+    parser.add_argument("--ack-batch", type=at_least(1), default=500, help="--fast: messages between waits for acks")
     parser.add_argument("--ack-timeout", type=_bounded(0.0, 86400.0, low_open=True), default=10.0,
                         help="seconds to wait for acks each time")
-    parser.add_argument("--depth", type=_count(1), default=1000, help="KEEP_LAST depth when the recording has none")
+    parser.add_argument("--depth", type=at_least(1), default=1000, help="KEEP_LAST depth when the recording has none")
     parser.add_argument("--linger", type=_bounded(0.0, 86400.0), default=1.0,
                         help="seconds to stay up after the last message so "
                         "late subscribers get the latched task")

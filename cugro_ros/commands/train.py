@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 
+from cugro_ros.commands.arguments import output_dir
+
 NAME = "train"
 HELP = "train CuGRO or a baseline on datasets, one per task in order; checkpoint after each task"
 
@@ -34,7 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="one dataset per task, in order: an .mcap file, a directory of .mcap files, or .npz")
     parser.add_argument("--method", default="cugro",
                         help="cugro, cugro_paper, no_distill, noise, oracle, finetune or multitask (default: cugro)")
-    parser.add_argument("--out", required=True, help="run directory: task_NN/ checkpoints; an existing one resumes")
+    parser.add_argument("--out", type=output_dir, required=True,
+                        help="run directory: task_NN/ checkpoints; an existing one resumes")
     parser.add_argument("--final", action="store_true",
                         help="the last DATASET ends the sequence (with state.train_on_final_task: false the "
                         "state model is not trained on it)")
