@@ -143,6 +143,20 @@ def test_a_comparison_pairs_runs_by_label_and_matches_the_finetune_margin(tmp_pa
     assert "2 paired run(s); unpaired, left out: c" in capsys.readouterr().out
     assert json.loads((tmp_path / "cmp.json").read_text())["format"] == "cugro-comparison"
     assert cugro_main(["results-compare", str(tmp_path / "missing"), str(tmp_path / "variant.json")]) == 2
+    # a results.json (one seed) or another JSON file given by mistake: said so, not a bare KeyError ('tasks')
+    (tmp_path / "results.json").write_text(json.dumps({"format": "cugro-results", "methods": {}}))
+    capsys.readouterr()
+    assert cugro_main(["results-compare", str(tmp_path / "results.json"), str(tmp_path / "variant.json")]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'results.json'} is not a benchmark aggregate (format 'cugro-results'" in err, err
+
+
+def test_a_summary_with_a_value_of_the_wrong_type_is_refused_naming_the_file(tmp_path, capsys):
+    bad = tmp_path / "summary.json"
+    bad.write_text(json.dumps({"families": {"x": {"seeds": [0], "tasks": [{}], "methods": {
+        "cugro": {"final_average": ["high"], "mean_forgetting": [0.1], "backward_transfer": [0.0]}}}}}))
+    assert cugro_main(["results-summary", "--summary", str(bad)]) == 2     # was a ValueError traceback
+    assert f"{bad}: not a readable results summary" in capsys.readouterr().err
 
 
 def test_the_budget_line_names_our_options_only_where_they_are_on():

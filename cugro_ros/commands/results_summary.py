@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 
 NAME = "results-summary"
-HELP = "print the results table of a summary file (benchmark-continual --summary); --readme rewrites the README's"
+HELP = ("print the results table of a summary file (benchmark-continual --summary); --readme rewrites the "
+        "README's generated block")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = json.loads(path.read_text())
         table = format_summary_table(summary)
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         print(f"cugro results-summary: {path}: not a readable results summary ({type(exc).__name__}: {exc})",
               file=sys.stderr)
         return 2

@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from cugro_ros.core.evaluation.aggregate import SUMMARY_METRICS, stats
+from cugro_ros.core.evaluation.aggregate import AGGREGATE_FORMAT, SUMMARY_METRICS, stats
 
 COMPARISON_FORMAT = "cugro-comparison"
 
@@ -39,6 +39,11 @@ def compare(base: Mapping[str, Any], variant: Mapping[str, Any], method: str = "
     """The paired comparison document of `method` in `base` against `variant_method` (default: the same)
     in `variant`; both are aggregate documents of the same task sequence."""
     variant_method = variant_method or method
+    for doc, name in ((base, base_name), (variant, variant_name)):
+        if not isinstance(doc, Mapping) or doc.get("format") != AGGREGATE_FORMAT:
+            got = doc.get("format") if isinstance(doc, Mapping) else type(doc).__name__
+            raise ValueError(f"{name} is not a benchmark aggregate (format {got!r}, want {AGGREGATE_FORMAT!r}: "
+                             f"the aggregate.json of `cugro benchmark-continual --seeds`)")
     if [t.get("index") for t in base["tasks"]] != [t.get("index") for t in variant["tasks"]]:
         raise ValueError(f"{base_name} and {variant_name} are benchmarks of different task sequences")
     a, b = _method(base, method, base_name), _method(variant, variant_method, variant_name)
