@@ -48,6 +48,8 @@ def test_wrong_type_and_range_are_named(tmp_path):
         load_config(_write(tmp_path, "critic: 3\n"))
     with pytest.raises(ConfigError, match=r"'normalization.policy_frame' must be one of"):
         load_config(_write(tmp_path, "normalization: {policy_frame: world}\n"))
+    with pytest.raises(ConfigError, match=r"'max_tasks' must be in \[1, 10000\]"):
+        load_config(_write(tmp_path, "max_tasks: 100000000\n"))
     with pytest.raises(ConfigError, match=r"'evaluation.seed' must be >= 0"):   # gymnasium refuses it at reset
         load_config(_write(tmp_path, "evaluation: {seed: -1}\n"))
 

@@ -38,6 +38,8 @@ def test_generator_form_and_overrides():
     ({"family": "halfcheetah_vel", "sample_seed": 1}, "num_tasks is required"),
     ({"family": "halfcheetah_vel", "horizon": 0}, "horizon must be an integer >= 1"),
     ({"family": "cartpole"}, "unknown task family 'cartpole'"),
+    # a hostile count: the simulator built 1e8 specs until it was killed at 24 GB
+    ({"family": "halfcheetah_vel", "num_tasks": 10**8, "sample_seed": 1}, r"integer in \[1, 10000\]"),
 ])
 def test_bad_task_files_name_the_entry(data, match):
     with pytest.raises(TaskSpecError, match=match):

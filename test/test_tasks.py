@@ -47,12 +47,12 @@ def test_reference_lists():
         reference_tasks("hopper_vel", 99)
 
 
-@pytest.mark.parametrize("n", [0, -1, 2.0, True])
-def test_a_task_count_below_one_is_refused_not_sliced(n):
-    # reference[:-1] would quietly be every task but the last, [:0] none
-    with pytest.raises(TaskSpecError, match="number of tasks must be an integer >= 1"):
+@pytest.mark.parametrize("n", [0, -1, 2.0, True, 10_001, 10**8])
+def test_a_task_count_out_of_range_is_refused_not_sliced_or_built(n):
+    # reference[:-1] would quietly be every task but the last, [:0] none; 1e8 sampled specs filled 24 GB
+    with pytest.raises(TaskSpecError, match=r"number of tasks must be an integer in \[1, 10000\]"):
         reference_tasks("halfcheetah_vel", n)
-    with pytest.raises(TaskSpecError, match="number of tasks must be an integer >= 1"):
+    with pytest.raises(TaskSpecError, match=r"number of tasks must be an integer in \[1, 10000\]"):
         sample_tasks("halfcheetah_vel", n, seed=3)
     assert len(reference_tasks("halfcheetah_vel", np.int64(2))) == 2
 

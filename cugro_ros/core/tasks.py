@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 
 DEFAULT_HORIZON = 200
+MAX_TASKS = 10_000       # tasks in one sampled or reference sequence (far past any continual benchmark)
 _log = logging.getLogger(__name__)
 
 
@@ -186,9 +187,11 @@ class TaskFamily:
         return TaskSpec(self.name, index, dict(params), horizon)
 
     def _count(self, n: Any) -> int:
-        # A slice would take 0 or a negative count quietly ([:-1] is all but the last task).
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise TaskSpecError(f"{self.name}: the number of tasks must be an integer >= 1, got {n!r}")
+        # A slice would take 0 or a negative count quietly ([:-1] is all but the last task); a count from a
+        # task file or message with no upper bound built specs until the memory ran out (1e8: 24 GB, killed).
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_TASKS:
+            raise TaskSpecError(f"{self.name}: the number of tasks must be an integer in [1, {MAX_TASKS}], "
+                                f"got {n!r}")
         return int(n)
 
     def sample(self, n: int, seed: int, horizon: int = DEFAULT_HORIZON) -> list[TaskSpec]:

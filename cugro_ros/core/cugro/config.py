@@ -253,7 +253,10 @@ def _check(ok: bool, source: str, key: str, message: str) -> None:
 
 def validate(c: CuGROConfig, source: str = "config") -> None:
     """Range checks; raises ConfigError naming the dotted key."""
-    _check(c.max_tasks >= 1, source, "max_tasks", "must be >= 1")
+    from cugro_ros.core.tasks import MAX_TASKS
+
+    # a slot per task in every one-hot and a critic head each: 1e8 would allocate until the memory ran out
+    _check(1 <= c.max_tasks <= MAX_TASKS, source, "max_tasks", f"must be in [1, {MAX_TASKS}]")
     _check(c.torch_threads >= 0, source, "torch_threads", "must be >= 0")
     _check(c.device == "cpu" or c.device.startswith("cuda"), source, "device",
            f"must be 'cpu' or 'cuda[:N]', got {c.device!r}")
