@@ -213,21 +213,22 @@ def test_topics_start_offset_and_clock_as_ros2_bag_play_has_them(rclpy_context, 
     assert "published 1 messages" in out and not sink.transitions
 
 
-def test_loop_replays_until_sigint_and_stops_cleanly(rclpy_context, tmp_path: Path):
+def _interrupt_after(rclpy_context, path: Path, name: str, received: int, *args: str) -> tuple[str, list, int]:
+    """Replay `path` onto /NAME/ topics, SIGINT it once the sink has `received` transitions: (output, the
+    sink's transitions, how many it had at the SIGINT)."""
     import signal
 
-    ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=40)[0], 10, seed=5)
-    path = write_dataset(tmp_path / "loop.mcap", ds)
-    sink = Sink(rclpy_context, prefix="/loop_test/")
+    sink = Sink(rclpy_context, prefix=f"/{name}/")
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(sink)
-    proc = replay(str(path), "--loop", "--fast", "--linger", "0", "--remap", "/transition:=/loop_test/transition",
-                  "--remap", "/task:=/loop_test/task")
+    proc = replay(str(path), *args, "--linger", "0", "--remap", f"/transition:=/{name}/transition",
+                  "--remap", f"/task:=/{name}/task")
     try:
         deadline = time.monotonic() + 60
-        while len(sink.transitions) < 30 and time.monotonic() < deadline and proc.poll() is None:
+        while len(sink.transitions) < received and time.monotonic() < deadline and proc.poll() is None:
             executor.spin_once(timeout_sec=0.01)
-        assert len(sink.transitions) >= 30, proc.stdout.read() if proc.poll() is not None else "too slow"
+        at_sigint = len(sink.transitions)
+        assert at_sigint >= received, proc.stdout.read() if proc.poll() is not None else "too slow"
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=30)
     finally:
@@ -235,35 +236,24 @@ def test_loop_replays_until_sigint_and_stops_cleanly(rclpy_context, tmp_path: Pa
             proc.kill()
         sink.destroy_node()
     assert proc.returncode == 0, out
+    return out, sink.transitions, at_sigint
+
+
+def test_loop_replays_until_sigint_and_stops_cleanly(rclpy_context, tmp_path: Path):
+    ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=40)[0], 10, seed=5)
+    path = write_dataset(tmp_path / "loop.mcap", ds)
+    out, transitions, _ = _interrupt_after(rclpy_context, path, "loop_test", 30, "--loop", "--fast")
     assert "looping" in out and "interrupted after" in out
     _, rows = recorded_payloads(path)
-    got = [b for _, b in sink.transitions]
+    got = [b for _, b in transitions]
     assert got[:20] == rows + rows                                  # round after round, in recorded order
 
 
 def test_an_interrupted_replay_reports_the_messages_it_sent(rclpy_context, tmp_path: Path):
-    import signal
-
     ds = rollout_dataset(reference_tasks("hopper_vel", 1, horizon=400)[0], 300, seed=6)
     path = write_dataset(tmp_path / "paced.mcap", ds)
-    sink = Sink(rclpy_context, prefix="/interrupt_test/")
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(sink)
-    proc = replay(str(path), "--rate", "0.5", "--linger", "0", "--remap", "/transition:=/interrupt_test/transition",
-                  "--remap", "/task:=/interrupt_test/task")
-    try:
-        deadline = time.monotonic() + 60
-        while len(sink.transitions) < 20 and time.monotonic() < deadline and proc.poll() is None:
-            executor.spin_once(timeout_sec=0.01)
-        received = len(sink.transitions)
-        assert 20 <= received < 300, proc.stdout.read() if proc.poll() is not None else "too slow"
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        sink.destroy_node()
-    assert proc.returncode == 0, out
+    out, _, received = _interrupt_after(rclpy_context, path, "interrupt_test", 20, "--rate", "0.5")
+    assert received < 300, out
     reported = int(out.split("interrupted after ")[1].split()[0])
     assert received <= reported < 301, out    # counted as sent, not per finished file (it said 0 mid-file)
 
