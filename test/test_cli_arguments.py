@@ -46,3 +46,37 @@ def test_a_count_below_its_floor_is_a_usage_error(argv, flag, capsys):
     with pytest.raises(SystemExit) as stop:
         main(argv)
     assert stop.value.code == 2 and f"argument {flag}: 0 is not >= 1" in capsys.readouterr().err
+
+
+# A negative seed was gymnasium's or numpy's traceback (collect --seed -1 after the header, tasks --sample-seed -1),
+# or was taken and ran for minutes (benchmark-continual --seeds -1).
+@pytest.mark.parametrize("argv, flag", [
+    (["collect", "--family", "pump_turbine", "--tasks", "1", "--out", "x", "--seed", "-1"], "--seed"),
+    (["collect", "--family", "pump_turbine", "--tasks", "1", "--out", "x", "--sample-seed", "-1"], "--sample-seed"),
+    (["tasks", "halfcheetah_vel", "--sample-seed", "-1"], "--sample-seed"),
+    (["benchmark-continual", "--family", "pump_turbine", "--out", "x", "--eval-seed", "-1"], "--eval-seed"),
+    (["evaluate", "run", "--seed", "-1"], "--seed"),
+    (["pump-turbine", "train", "ppo", "--seed", "-1"], "--seed"),
+])
+def test_a_negative_seed_is_a_usage_error(argv, flag, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2 and f"argument {flag}: -1 is not >= 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [
+    ["benchmark-continual", "--family", "pump_turbine", "--tasks", "2", "--config", "test"],
+    ["agent-benchmark", "--env", "Pendulum-v1"],
+    ["pump-turbine", "study", "algorithms"],
+], ids=["benchmark-continual", "agent-benchmark", "pump-turbine-study"])
+def test_seed_lists_must_not_be_negative(argv, tmp_path, capsys):
+    assert main([*argv, "--seeds", "0,-1", "--out", str(tmp_path / "b")]) == 2
+    assert "--seeds must list distinct seeds >= 0, got '0,-1'" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+
+
+def test_a_sampled_sequence_needs_a_seed_of_at_least_zero():
+    from cugro_ros.core.tasks import TaskSpecError, sample_tasks
+
+    with pytest.raises(TaskSpecError, match="sample seed must be an integer >= 0"):
+        sample_tasks("halfcheetah_vel", 2, seed=-1)

@@ -99,6 +99,6 @@ def test_bad_seed_lists_are_refused_with_the_flag_named(tmp_path, capsys):
     assert cugro_main([*base, "--seeds", "0,x"]) == 2
     assert "--seeds must be comma-separated integers" in capsys.readouterr().err
     assert cugro_main([*base, "--seeds", "1,1"]) == 2
-    assert "--seeds must list distinct seeds" in capsys.readouterr().err
+    assert "--seeds must list distinct seeds >= 0" in capsys.readouterr().err
     assert cugro_main([*base, "--summary", str(tmp_path / "s.json")]) == 2
     assert "need --seeds" in capsys.readouterr().err

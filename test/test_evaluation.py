@@ -145,8 +145,10 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     capsys.readouterr()
     assert cugro_main(["evaluate", str(out), "--episodes", "1", "--candidates", "1"]) == 2
     assert "acting.num_selected" in capsys.readouterr().err
-    assert cugro_main(["evaluate", str(out), "--episodes", "1", "--seed", "-5"]) == 2   # was gymnasium's traceback
-    assert "--seed must be >= 0" in capsys.readouterr().err
+    for flag, value in (("--seed", "-5"), ("--episodes", "0")):   # -5 was gymnasium's traceback at the first reset
+        with pytest.raises(SystemExit) as stop:
+            cugro_main(["evaluate", str(out), flag, value])
+        assert stop.value.code == 2 and f"argument {flag}: {value} is not >= " in capsys.readouterr().err
     from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
 
     with pytest.raises(ValueError, match="seed >= 0"):

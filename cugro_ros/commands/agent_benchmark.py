@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from cugro_ros.commands.arguments import output_dir
+from cugro_ros.commands.arguments import output_dir, parse_seeds
 
 NAME = "agent-benchmark"
 HELP = "GAC (IQN / AIQN actor), TD3 and SAC on one gymnasium env over seeds: learning curves (JSON + PNG)"
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         overrides = dict(parse_override(item) for item in args.overrides)
         doc = run_benchmark(args.env, [a.strip() for a in args.agents.split(",") if a.strip()],
-                            [int(s) for s in args.seeds.split(",") if s.strip()], args.steps, args.out,
+                            parse_seeds(args.seeds), args.steps, args.out,
                             profile=args.profile, warmup=args.warmup, eval_every=args.eval_every,
                             eval_episodes=args.eval_episodes, overrides=overrides,
                             log=lambda text: print(text, flush=True))

@@ -30,3 +30,14 @@ def at_least(low: int):
             raise argparse.ArgumentTypeError(f"{text} is not >= {low}")
         return value
     return parse
+
+
+def parse_seeds(text: str, flag: str = "--seeds") -> list[int]:
+    """A comma-separated list of distinct seeds >= 0; ValueError naming `flag` otherwise."""
+    try:
+        seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{flag} must be comma-separated integers, got '{text}'") from None
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ValueError(f"{flag} must list distinct seeds >= 0, got '{text}'")
+    return seeds

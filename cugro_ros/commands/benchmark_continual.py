@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from cugro_ros.commands.arguments import output_dir
+from cugro_ros.commands.arguments import at_least, output_dir, parse_seeds
 from cugro_ros.commands.train import add_common_config_arguments, load_config_from_args
 
 NAME = "benchmark-continual"
@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--datasets", default=None, help="reuse the datasets in this directory instead of collecting")
     parser.add_argument("--collect-profile", default="cpu", help="collection profile when collecting (default: cpu)")
     parser.add_argument("--collect-jobs", type=int, default=1, help="parallel collection processes (default: 1)")
-    parser.add_argument("--seed", type=int, default=0, help="collection base seed of a single run (default: 0)")
+    parser.add_argument("--seed", type=at_least(0), default=0, help="collection base seed of a single run (default: 0)")
     parser.add_argument("--seeds", default=None, metavar="S,S,...",
                         help="learner seeds: one run per seed under OUT/collect_C/seed_S/, then OUT/aggregate.json "
                              "(mean, std, 95%% interval) with error-bar plots")
@@ -35,20 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--summary-name", default=None, metavar="NAME",
                         help="the entry's name in the summary (default: the family), e.g. for a sampled sequence "
                              "of a family beside its reference one")
-    parser.add_argument("--episodes", type=int, default=None, help="evaluation episodes per task (default: config)")
-    parser.add_argument("--eval-seed", type=int, default=None,
+    parser.add_argument("--episodes", type=at_least(1), default=None,
+                        help="evaluation episodes per task (default: config)")
+    parser.add_argument("--eval-seed", type=at_least(0), default=None,
                         help="first evaluation episode seed (episode e uses seed + e; default: config)")
     add_common_config_arguments(parser)
-
-
-def _seed_list(text: str, flag: str) -> list[int]:
-    try:
-        seeds = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ValueError(f"{flag} must be comma-separated integers, got '{text}'") from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"{flag} must list distinct seeds, got '{text}'")
-    return seeds
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
             args.overrides.append(f"evaluation.seed={args.eval_seed}")
         config = load_config_from_args(args)
         methods = parse_methods(args.methods)
-        seeds = _seed_list(args.seeds, "--seeds") if args.seeds is not None else None
-        collect_seeds = _seed_list(args.collect_seeds, "--collect-seeds")
+        seeds = parse_seeds(args.seeds, "--seeds") if args.seeds is not None else None
+        collect_seeds = parse_seeds(args.collect_seeds, "--collect-seeds")
         if seeds is None and (args.aggregate_only or args.summary):
             raise ValueError("--aggregate-only and --summary need --seeds")
     except (ConfigError, ValueError) as exc:

@@ -27,12 +27,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--family", required=True, help="task family (see `cugro tasks`)")
     parser.add_argument("--tasks", type=int, default=3, help="number of tasks (the family's reference list, "
                         "unless --sample-seed)")
-    parser.add_argument("--sample-seed", type=int, default=None, help="sample the tasks with this seed instead")
+    parser.add_argument("--sample-seed", type=at_least(0), default=None, help="sample the tasks with this seed instead")
     parser.add_argument("--horizon", type=int, default=200, help="episode horizon")
     parser.add_argument("--profile", default="cpu", help="collection profile: a name (config/collect_<name>.yaml:"
                         " test, demo, cpu, paper) or a YAML path")
     parser.add_argument("--out", type=output_dir, required=True, help="output directory: one dataset file per task")
-    parser.add_argument("--seed", type=int, default=0, help="base seed (task k uses seed + 100000 k)")
+    parser.add_argument("--seed", type=at_least(0), default=0, help="base seed (task k uses seed + 100000 k)")
     parser.add_argument("--jobs", type=at_least(1), default=1, help="tasks collected in parallel (one process and one "
                         "torch thread each)")
     parser.add_argument("--steps", type=int, default=None, help="override the profile's steps per task")

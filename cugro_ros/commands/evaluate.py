@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import argparse
 
+from cugro_ros.commands.arguments import at_least
+
 NAME = "evaluate"
 HELP = "run fixed-seed episodes of a checkpoint on every task it knows; print returns and normalised scores"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="a task_NN/ checkpoint, or a run directory (its last checkpoint)")
-    parser.add_argument("--episodes", type=int, default=None, help="episodes per task (default: the config's, 10)")
-    parser.add_argument("--seed", type=int, default=None, help="episode e is reset with seed + e (default: config)")
+    parser.add_argument("--episodes", type=at_least(1), default=None,
+                        help="episodes per task (default: the config's, 10)")
+    parser.add_argument("--seed", type=at_least(0), default=None,
+                        help="episode e is reset with seed + e (default: config)")
     parser.add_argument("--deterministic", action="store_true", help="arg-max over candidates instead of sampling")
     parser.add_argument("--steps", type=int, default=None, help="acting sampler steps (default: the config's)")
     parser.add_argument("--solver", default=None, help="acting solver, e.g. dpmpp_2m or dpm_solver_3")
@@ -35,12 +39,6 @@ def run(args: argparse.Namespace) -> int:
     from cugro_ros.core.evaluation.report import write_json
     from cugro_ros.runs.run_dir import latest_checkpoint
 
-    if args.episodes is not None and args.episodes < 1:
-        print("cugro evaluate: --episodes must be >= 1", file=sys.stderr)
-        return 2
-    if args.seed is not None and args.seed < 0:
-        print("cugro evaluate: --seed must be >= 0 (episode e is reset with seed + e)", file=sys.stderr)
-        return 2
     try:
         path = latest_checkpoint(args.checkpoint)
         result = evaluate_checkpoint(path, args.episodes, args.seed, True if args.deterministic else None,

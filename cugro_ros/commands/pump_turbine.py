@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from cugro_ros.commands.arguments import output_dir
+from cugro_ros.commands.arguments import at_least, output_dir, parse_seeds
 
 NAME = "pump-turbine"
 HELP = ("the pump-turbine blow-out plant (seed 002): calibrate the model against the thesis's Table 6, train "
@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "episodes to the Table 6 thresholds (last line: one JSON object)")
     tr.add_argument("agent", choices=THESIS_AGENTS)
     tr.add_argument("--episodes", type=int, default=500)
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=at_least(0), default=0)
     tr.add_argument("--hp", dest="hyperparameters", action="append", default=[], metavar="NAME=VALUE",
                     help="a hyperparameter of the agent's config, e.g. --hp lr=1e-3 (repeatable; JSON or YAML values)")
     tr.add_argument("--variant", choices=["discrete", "continuous", "extended"], default=None,
@@ -97,7 +97,7 @@ def run_study(args: argparse.Namespace) -> int:
     from cugro_ros.runs.pump_turbine_studies import markdown_table, run_study, validation_table
 
     try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+        seeds = parse_seeds(args.seeds)
         only = [s.strip() for s in args.only.split(",") if s.strip()] or None
         if not seeds or args.episodes < 1 or args.jobs < 1 or (args.continuous_episodes or 1) < 1:
             raise ValueError("--seeds needs at least one seed, --episodes and --jobs must be >= 1")

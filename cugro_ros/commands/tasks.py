@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from cugro_ros.commands.arguments import at_least
+
 NAME = "tasks"
 HELP = "list task families, or print a family's reference/sampled task specs as JSON lines"
 
@@ -12,7 +14,7 @@ HELP = "list task families, or print a family's reference/sampled task specs as 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("family", nargs="?", help="task family (omit to list families)")
     parser.add_argument("-n", type=int, default=None, help="number of tasks")
-    parser.add_argument("--sample-seed", type=int, default=None, help="sample tasks with this seed instead "
+    parser.add_argument("--sample-seed", type=at_least(0), default=None, help="sample tasks with this seed instead "
                         "of the reference list")
     parser.add_argument("--horizon", type=int, default=200)
 

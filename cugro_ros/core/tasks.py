@@ -197,6 +197,8 @@ class TaskFamily:
     def sample(self, n: int, seed: int, horizon: int = DEFAULT_HORIZON) -> list[TaskSpec]:
         """`n` task specs drawn with `np.random.default_rng(seed)`: the same seed, the same tasks."""
         n = self._count(n)
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise TaskSpecError(f"{self.name}: the sample seed must be an integer >= 0, got {seed!r}")
         rng = np.random.default_rng(seed)
         return [self.spec(i, {p.name: p.sample(rng) for p in self.params}, horizon) for i in range(n)]
 
