@@ -31,16 +31,10 @@ from typing import Any
 
 import yaml
 
-from cugro_ros.core.tasks import DEFAULT_HORIZON, TaskSpec, TaskSpecError, get_family
+from cugro_ros.core.tasks import DEFAULT_HORIZON, TaskSpec, TaskSpecError, check_int, get_family
 
 _TOP_LEVEL_KEYS = {"family", "horizon", "tasks", "num_tasks", "sample_seed", "description"}
 _ENTRY_KEYS = {"family", "index", "params", "horizon", "env_id"}
-
-
-def _check_int(value: Any, where: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise TaskSpecError(f"{where} must be an integer >= {minimum}, got {value!r}")
-    return value
 
 
 def family_sequence(family: str, num_tasks: int | None = None, sample_seed: int | None = None,
@@ -51,7 +45,7 @@ def family_sequence(family: str, num_tasks: int | None = None, sample_seed: int 
         return fam.reference_tasks(num_tasks, horizon)
     if num_tasks is None:
         raise TaskSpecError("num_tasks is required when sample_seed is given")
-    return fam.sample(_check_int(num_tasks, "num_tasks", 1), _check_int(sample_seed, "sample_seed", 0), horizon)
+    return fam.sample(check_int(num_tasks, "num_tasks", 1), check_int(sample_seed, "sample_seed", 0), horizon)
 
 
 def parse_task_sequence(data: Any, source: str = "<task file>") -> list[TaskSpec]:
@@ -61,7 +55,7 @@ def parse_task_sequence(data: Any, source: str = "<task file>") -> list[TaskSpec
     unknown = set(data) - _TOP_LEVEL_KEYS
     if unknown:
         raise TaskSpecError(f"{source}: unknown top-level key(s) {sorted(unknown)}; known: {sorted(_TOP_LEVEL_KEYS)}")
-    horizon = _check_int(data.get("horizon", DEFAULT_HORIZON), f"{source}: horizon", 1)
+    horizon = check_int(data.get("horizon", DEFAULT_HORIZON), f"{source}: horizon", 1)
     family = data.get("family")
     if "tasks" in data:
         if "num_tasks" in data or "sample_seed" in data:
@@ -74,7 +68,7 @@ def parse_task_sequence(data: Any, source: str = "<task file>") -> list[TaskSpec
         raise TaskSpecError(f"{source}: needs 'tasks' (a list) or 'family' (with optional num_tasks/sample_seed)")
     num_tasks = data.get("num_tasks")
     if num_tasks is not None:
-        _check_int(num_tasks, f"{source}: num_tasks", 1)
+        check_int(num_tasks, f"{source}: num_tasks", 1)
     sample_seed = data.get("sample_seed")
     try:
         return family_sequence(family, num_tasks, sample_seed, horizon)

@@ -171,6 +171,19 @@ Param = ScalarParam | VectorParam
 RewardFn = Callable[[np.ndarray, dict, float, dict], float]
 
 
+def check_int(value: Any, where: str, low: int, high: int | None = None) -> int:
+    """`value` if it is an int (not a bool) in [low, high] (no upper end when None); TaskSpecError naming `where`."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
+        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise TaskSpecError(f"{where} must be an integer {bound}, got {value!r}")
+    return value
+
+
+def _python_int(value: Any) -> Any:
+    """numpy integers as ints (a count or seed computed in code); anything else unchanged, for check_int."""
+    return int(value) if isinstance(value, np.integer) else value
+
+
 @dataclass(frozen=True)
 class TaskFamily:
     name: str
@@ -189,16 +202,12 @@ class TaskFamily:
     def _count(self, n: Any) -> int:
         # A slice would take 0 or a negative count quietly ([:-1] is all but the last task); a count from a
         # task file or message with no upper bound built specs until the memory ran out (1e8: 24 GB, killed).
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_TASKS:
-            raise TaskSpecError(f"{self.name}: the number of tasks must be an integer in [1, {MAX_TASKS}], "
-                                f"got {n!r}")
-        return int(n)
+        return check_int(_python_int(n), f"{self.name}: the number of tasks", 1, MAX_TASKS)
 
     def sample(self, n: int, seed: int, horizon: int = DEFAULT_HORIZON) -> list[TaskSpec]:
         """`n` task specs drawn with `np.random.default_rng(seed)`: the same seed, the same tasks."""
         n = self._count(n)
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise TaskSpecError(f"{self.name}: the sample seed must be an integer >= 0, got {seed!r}")
+        seed = check_int(_python_int(seed), f"{self.name}: the sample seed", 0)
         rng = np.random.default_rng(seed)
         return [self.spec(i, {p.name: p.sample(rng) for p in self.params}, horizon) for i in range(n)]
 
