@@ -99,8 +99,8 @@ def run_study(args: argparse.Namespace) -> int:
     try:
         seeds = parse_seeds(args.seeds)
         only = [s.strip() for s in args.only.split(",") if s.strip()] or None
-        if not seeds or args.episodes < 1 or args.jobs < 1 or (args.continuous_episodes or 1) < 1:
-            raise ValueError("--seeds needs at least one seed, --episodes and --jobs must be >= 1")
+        if args.episodes < 1 or args.jobs < 1 or (args.continuous_episodes or 1) < 1:   # seeds: parse_seeds
+            raise ValueError("--episodes, --continuous-episodes and --jobs must be >= 1")
         doc = run_study(args.name, args.out, seeds, args.episodes, only=only, jobs=args.jobs,
                         log=lambda text: print(text, flush=True), continuous_episodes=args.continuous_episodes)
     except ValueError as exc:
