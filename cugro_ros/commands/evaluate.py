@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--candidate-source", choices=("diffusion", "iqn"), default=None,
                         help="where the candidates come from: diffusion (the ODE) or iqn (the one-pass model of a "
                         "checkpoint trained with one_pass.enabled); default: the checkpoint's")
+    parser.add_argument("--shared-candidates", type=int, default=None,
+                        help="how many of the candidates come from the shared mu(a | s) of a checkpoint trained with "
+                        "behavior.condition_dropout (ours; default: the config's, 0)")
     parser.add_argument("--json", default=None, help="also write the result as JSON to this file")
 
 
@@ -44,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         result = evaluate_checkpoint(path, args.episodes, args.seed, True if args.deterministic else None,
                                      steps=args.steps, solver=args.solver, num_candidates=args.candidates,
                                      num_selected=args.num_selected, alpha=args.alpha,
-                                     candidates=args.candidate_source)
+                                     candidates=args.candidate_source, shared_candidates=args.shared_candidates)
     except (CheckpointError, ConfigError, ValueError) as exc:
         print(f"cugro evaluate: {exc}", file=sys.stderr)
         return 2

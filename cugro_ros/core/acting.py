@@ -64,6 +64,7 @@ def select_actions(
     solver: str | Solver = DEFAULT_SOLVER,
     generator: torch.Generator | None = None,
     task_ids: Tensor | int | None = None,
+    shared_candidates: int = 0,
 ) -> Tensor:
     """Batched SfBC acting: B states (B, state_dim) -> (B, action_dim), B*M candidates in one sampling pass.
 
@@ -71,7 +72,9 @@ def select_actions(
     `steps`) or anything with its `state_dim` and `sample(...)` signature (core/cugro/one_pass.py: one
     forward pass, `solver` and `steps` unused).
 
-    `task_ids`: the task condition of a task-conditioned behavior model (mu(a | s, k)); None otherwise."""
+    `task_ids`: the task condition of a task-conditioned behavior model (mu(a | s, k)); None otherwise.
+    `shared_candidates` (ours): how many of the M candidates come from such a model's shared mu(a | s) (the
+    one-hot zeroed; `BehaviorModel.sample`'s `shared_per_state`); the critic head chooses among all M."""
     if states_norm.ndim != 2 or states_norm.shape[1] != behavior.state_dim:
         raise ValueError(f"select_actions: states must be (B, {behavior.state_dim}), got {tuple(states_norm.shape)}")
     if num_candidates < 1:
@@ -80,9 +83,10 @@ def select_actions(
         raise ValueError(f"select_actions: num_selected must be in [1, num_candidates={num_candidates}], "
                          f"got {num_selected}")
     b = states_norm.shape[0]
+    shared = {"shared_per_state": shared_candidates} if shared_candidates else {}   # a one-pass model has none
     with torch.no_grad():
         cand = behavior.sample(states_norm, steps=steps, solver=solver, generator=generator,
-                               num_per_state=num_candidates, task_ids=task_ids)     # (B*M, A)
+                               num_per_state=num_candidates, task_ids=task_ids, **shared)     # (B*M, A)
         rep_states = states_norm.repeat_interleave(num_candidates, dim=0) if b > 1 else \
             states_norm.expand(num_candidates, -1)
         q = q_fn(rep_states, cand).reshape(b, num_candidates)                       # Q^k(s, a_m)

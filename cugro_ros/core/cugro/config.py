@@ -146,6 +146,10 @@ class ActingConfig:
     num_candidates: int = 32     # M
     alpha: float = 100.0         # softmax(alpha * Q^k)
     num_selected: int = 4        # drawn without replacement and averaged (1 for manipulation)
+    # ours: this many of the M candidates come from the shared mu(a | s) of a behaviour model trained with
+    # behavior.condition_dropout > 0 (its task one-hot zeroed), the rest from mu(a | s, k); head k chooses
+    # among all M. 0 = off. docs/learner.md, "Shared candidates".
+    shared_candidates: int = 0
 
 
 @dataclass
@@ -328,6 +332,13 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
     _check(a.alpha >= 0, source, "acting.alpha", "must be >= 0")
     _check(1 <= a.num_selected <= a.num_candidates, source, "acting.num_selected",
            f"must be in [1, acting.num_candidates={a.num_candidates}]")
+    _check(0 <= a.shared_candidates <= a.num_candidates, source, "acting.shared_candidates",
+           f"must be in [0, acting.num_candidates={a.num_candidates}] (0 = off)")
+    _check(a.shared_candidates == 0 or (c.behavior.task_conditioned and c.behavior.condition_dropout > 0),
+           source, "acting.shared_candidates", "needs a behaviour model with a shared mu(a | s): "
+           "behavior.task_conditioned: true and behavior.condition_dropout > 0 when it was trained")
+    _check(a.shared_candidates == 0 or a.candidates == "diffusion", source, "acting.shared_candidates",
+           "applies to the diffusion candidates only (acting.candidates: diffusion)")
     from cugro_ros.core.precision import PRECISIONS
 
     for name, value in dataclasses.asdict(c.precision).items():

@@ -535,7 +535,8 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
             for start in range(0, len(s_norm), 1024):
                 s = self._tensor(s_norm[start:start + 1024])
                 cand = self.behavior.sample(s, steps=a_cfg.steps, solver=a_cfg.solver, generator=gen,
-                                            num_per_state=a_cfg.num_candidates, task_ids=self._behavior_task(task))
+                                            num_per_state=a_cfg.num_candidates, task_ids=self._behavior_task(task),
+                                            shared_per_state=a_cfg.shared_candidates)
                 q = self.critic(s.repeat_interleave(a_cfg.num_candidates, 0), cand, task).view(len(s), -1)
                 w = torch.softmax(a_cfg.alpha * q, dim=1)
                 out.append(to_numpy((w * q).sum(dim=1)))
@@ -563,7 +564,8 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
             candidates = self.one_pass
         with self._precision("acting"):
             a = select_actions(candidates, q_fn, s, a_cfg.num_candidates, a_cfg.alpha, a_cfg.num_selected,
-                               deterministic, a_cfg.steps, a_cfg.solver, generator, self._behavior_task(task))
+                               deterministic, a_cfg.steps, a_cfg.solver, generator, self._behavior_task(task),
+                               a_cfg.shared_candidates)
         raw = self.frame.action_norm(task).denormalize(to_numpy(a))
         rec = self.records[task]
         return np.clip(raw, rec.action_low, rec.action_high)

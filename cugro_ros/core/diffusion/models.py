@@ -109,18 +109,29 @@ class BehaviorModel(nn.Module):
 
     def sample(self, states: Tensor, steps: int = DEFAULT_STEPS, solver: str | Solver = DEFAULT_SOLVER,
                generator: torch.Generator | None = None, num_per_state: int = 1, clip: bool = True,
-               task_ids: Tensor | int | None = None) -> Tensor:
+               task_ids: Tensor | int | None = None, shared_per_state: int = 0) -> Tensor:
         """`num_per_state` actions per state, (B * num_per_state, action_dim); rows i*M .. i*M+M-1 belong to
         state i. All candidates are solved together: one network call per solver step. `task_ids`: one per
-        state, or one int for all (task-conditioned models only)."""
+        state, or one int for all (task-conditioned models only). `shared_per_state` (ours): the last this many
+        of each state's candidates are drawn with the task one-hot zeroed, from the shared mu(a | s) that a
+        model trained with condition dropout has learned over every task's rows."""
         if states.ndim == 1:
             states = states[None]
         self._check("states", states, self.state_dim)
         if num_per_state < 1:
             raise ValueError(f"BehaviorModel.sample: num_per_state must be >= 1, got {num_per_state}")
+        if not 0 <= shared_per_state <= num_per_state:
+            raise ValueError(f"BehaviorModel.sample: shared_per_state must be in [0, num_per_state={num_per_state}], "
+                             f"got {shared_per_state}")
+        if shared_per_state and not self.task_conditioned:
+            raise ValueError("BehaviorModel.sample: shared_per_state needs a task-conditioned model (mu(a | s, k))")
         n = states.shape[0] * num_per_state
-        return sample(self.net, self.schedule, self.condition(states, task_ids), n, self.action_dim, solver,
-                      steps, generator, clip)
+        cond = self.condition(states, task_ids)
+        if shared_per_state:
+            cond = cond.repeat_interleave(num_per_state, dim=0)        # one row per candidate
+            shared = torch.arange(n, device=cond.device) % num_per_state >= num_per_state - shared_per_state
+            cond[shared, self.state_dim:] = 0
+        return sample(self.net, self.schedule, cond, n, self.action_dim, solver, steps, generator, clip)
 
 
 class StateModel(nn.Module):

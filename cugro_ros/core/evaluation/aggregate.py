@@ -231,7 +231,8 @@ def _budget(config: Mapping[str, Any]) -> dict[str, Any]:
             "behavior.task_conditioned")
     out = {k: get(k) for k in keys if get(k) is not None}
     out.update({k: get(k) for k in ("behavior.ema", "behavior.distill", "behavior.newest_first_epochs",
-                                    "behavior.condition_dropout", "state.distill", "critic.warm_steps")
+                                    "behavior.condition_dropout", "state.distill", "critic.warm_steps",
+                                    "acting.shared_candidates")
                 if get(k)})                                               # ours, when on
     out.update({k: get(k) for k in ("critic.distill_lambda", "replay.pseudo_ratio")
                 if get(k) not in (None, 1, 1.0)})                        # the paper's 1 goes unsaid
