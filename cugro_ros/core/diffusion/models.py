@@ -127,7 +127,10 @@ class BehaviorModel(nn.Module):
             raise ValueError("BehaviorModel.sample: shared_per_state needs a task-conditioned model (mu(a | s, k))")
         n = states.shape[0] * num_per_state
         cond = self.condition(states, task_ids)
-        if shared_per_state:
+        if shared_per_state == num_per_state:
+            cond = cond.clone()                                        # every candidate shared: one row per state
+            cond[:, self.state_dim:] = 0
+        elif shared_per_state:
             cond = cond.repeat_interleave(num_per_state, dim=0)        # one row per candidate
             shared = torch.arange(n, device=cond.device) % num_per_state >= num_per_state - shared_per_state
             cond[shared, self.state_dim:] = 0
