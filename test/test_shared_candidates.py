@@ -95,6 +95,13 @@ def test_cugro_evaluate_takes_it_for_a_checkpoint_with_a_shared_model_and_refuse
         assert cugro_main(["train", "--config", "test", "--method", "cugro", "--out", str(tmp_path / name), "--quiet",
                            "--no-tensorboard", "--set", "critic.steps=5", "--set", "behavior.task_conditioned=true",
                            "--set", f"behavior.condition_dropout={dropout}", data]) == 0
+    # the run's own evaluation (train --evaluate, a benchmark's) acts with the config's setting
+    assert cugro_main(["train", "--config", "test", "--method", "cugro", "--out", str(tmp_path / "evaluated"),
+                       "--quiet", "--no-tensorboard", "--evaluate", "--set", "critic.steps=5", "--set",
+                       "evaluation.episodes=1", "--set", "behavior.task_conditioned=true", "--set",
+                       "behavior.condition_dropout=0.2", "--set", "acting.shared_candidates=3", data]) == 0
+    rows = json.loads((tmp_path / "evaluated" / "evaluations.json").read_text())["rows"]
+    assert rows["0"]["acting"]["shared_candidates"] == 3
     capsys.readouterr()
     assert cugro_main(["evaluate", str(tmp_path / "shared"), "--episodes", "1", "--shared-candidates", "2",
                        "--json", str(tmp_path / "ev.json")]) == 0

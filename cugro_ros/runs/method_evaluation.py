@@ -90,10 +90,8 @@ class MethodEvaluator:
                 self._write()
             return self.rows[position]
         ev = self.config.evaluation
-        a = self.config.acting
-        row = evaluate_checkpoint(path, ev.episodes, ev.seed, ev.deterministic, steps=a.steps, solver=a.solver,
-                                  num_candidates=a.num_candidates, alpha=a.alpha, num_selected=a.num_selected,
-                                  candidates=a.candidates, shared_candidates=a.shared_candidates)
+        # every acting setting of the run's config, so that a field added to ActingConfig is never left out
+        row = evaluate_checkpoint(path, ev.episodes, ev.seed, ev.deterministic, **asdict(self.config.acting))
         row["manifest_sha256"] = digest
         self.rows[position] = row
         shown = " ".join(f"{s:.3f}" if s is not None else f"{r:.1f}" for s, r in zip(row["scores"], row["returns"],
