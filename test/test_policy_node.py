@@ -221,6 +221,18 @@ def test_parameters_are_validated_when_set(run_dir, harness_factory):
     assert h.policy.set_parameters([Parameter("acting_candidates", value="diffusion")])[0].successful
     assert h.policy.served.policy.acting.candidates == "diffusion"
     assert h.act(_observations(1)[0]).shape == (6,)
+    # an override set back to 0 acts with the checkpoint's own setting again, not with the last override
+    own = h.policy.served.policy.stored_acting.num_candidates
+    assert h.policy.set_parameters([Parameter("num_candidates", value=own + 3)])[0].successful
+    assert h.policy.served.policy.acting.num_candidates == own + 3
+    assert h.policy.set_parameters([Parameter("num_candidates", value=0)])[0].successful
+    assert h.policy.served.policy.acting.num_candidates == own
+    # candidates from the shared mu(a | s) need a checkpoint trained with condition dropout: refused, named
+    result = h.policy.set_parameters([Parameter("shared_candidates", value=1)])[0]
+    assert not result.successful and "shared_candidates" in result.reason, result.reason
+    assert h.policy.get_parameter("shared_candidates").value == -1
+    assert h.policy.served.policy.acting.shared_candidates == 0
+    assert h.act(_observations(1)[0]).shape == (6,)
 
 
 def test_a_checkpoint_parameter_set_is_loaded_before_it_is_accepted_and_shows_what_serves(run_dir, harness_factory,

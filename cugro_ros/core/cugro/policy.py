@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -22,6 +22,9 @@ import torch
 from cugro_ros.core.cugro.learner import CuGROLearner
 from cugro_ros.core.finite import check_model_input
 from cugro_ros.core.tasks import TaskSpec
+
+if TYPE_CHECKING:
+    from cugro_ros.core.cugro.config import CuGROConfig
 
 
 class UnknownTaskError(ValueError):
@@ -38,6 +41,7 @@ class CuGROPolicy:
             raise ValueError("CuGROPolicy needs a learner that has learned at least one task")
         self.learner = learner
         self.generator = torch.Generator(device=learner.device).manual_seed(int(seed))
+        self.stored_acting = learner.config.acting   # the checkpoint's own: overrides apply on top of it
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, seed: int = 0, device: str | None = None,
@@ -64,9 +68,15 @@ class CuGROPolicy:
             policy.set_acting(**acting)
         return policy
 
+    def acting_config(self, **acting: Any) -> CuGROConfig:
+        """The learner's config acting with `acting` (steps, num_candidates, ...; None: the checkpoint's own)
+        on top of the checkpoint's acting settings, not of earlier overrides; validated (ConfigError)."""
+        settings = {**dataclasses.asdict(self.stored_acting), **{k: v for k, v in acting.items() if v is not None}}
+        return self.learner.config.replace(**{f"acting.{k}": v for k, v in settings.items()})
+
     def set_acting(self, **acting: Any) -> None:
-        overrides = {f"acting.{k}": v for k, v in acting.items() if v is not None}
-        self.learner.config = self.learner.config.replace(**overrides)
+        """Act with `acting` from now on; a setting left out or None goes back to the checkpoint's."""
+        self.learner.config = self.acting_config(**acting)
 
     def reseed(self, seed: int, task: int = 0) -> None:
         """Seed the acting draws for `task`: seed + 7919 k (a prime stride, so that the tasks' draws

@@ -72,13 +72,14 @@ class PolicyParams:
     acting_steps: int = 0
     num_candidates: int = 0
     acting_candidates: str = ""
+    shared_candidates: int = -1
     torch_threads: int = 1
     publish_decision_time: bool = False
     diagnostics_period_s: float = 1.0
 
 
 READ_ONLY = ("torch_threads", "publish_decision_time", "diagnostics_period_s")
-ACTING_PARAMS = ("acting_steps", "num_candidates", "acting_candidates")
+ACTING_PARAMS = ("acting_steps", "num_candidates", "acting_candidates", "shared_candidates")
 
 
 def resolve_checkpoint(path: str) -> Path:
@@ -98,6 +99,8 @@ def check_params(p: PolicyParams) -> None:
         raise ConfigError("acting_steps and num_candidates must be >= 0 (0: the checkpoint's)")
     if p.acting_candidates not in ("", "diffusion", "iqn"):
         raise ConfigError(f"acting_candidates must be '', diffusion or iqn, got {p.acting_candidates!r}")
+    if p.shared_candidates < -1:
+        raise ConfigError(f"shared_candidates must be >= -1 (-1: the checkpoint's), got {p.shared_candidates}")
     if p.task_index < -1:
         raise ConfigError(f"task_index must be >= -1 (-1: from the task topic), got {p.task_index}")
     if p.seed < 0:
@@ -228,13 +231,17 @@ class PolicyNode(Node):
             "num_candidates": "candidate actions per decision (0: the checkpoint's acting.num_candidates)",
             "acting_candidates": "where the candidates come from: diffusion (the ODE), iqn (the one-pass model, "
                                  "if the checkpoint was trained with one_pass.enabled) or '' (the checkpoint's)",
+            "shared_candidates": "how many of the candidates come from the shared mu(a | s) "
+                                 "(acting.shared_candidates, ours; needs a checkpoint trained with "
+                                 "behavior.condition_dropout > 0; -1: the checkpoint's)",
             "torch_threads": "torch threads for acting",
             "publish_decision_time": "also publish each decision's time (ms, std_msgs/Float64) on ~/decision_time, "
                                      "after its action (for latency measurements)",
             "diagnostics_period_s": "seconds between /diagnostics reports",
         }
         ranges = {"task_index": (-1, 10**6), "seed": (0, 2**31 - 1), "acting_steps": (0, 10**4),
-                  "num_candidates": (0, 10**5), "torch_threads": (0, 256), "diagnostics_period_s": (0.01, 3600.0)}
+                  "num_candidates": (0, 10**5), "shared_candidates": (-1, 10**5), "torch_threads": (0, 256),
+                  "diagnostics_period_s": (0.01, 3600.0)}
         return common.NodeParameters(self, d, docs, ranges, read_only=READ_ONLY)
 
     def _check_request(self, new: PolicyParams, changes: dict[str, Any]) -> Served | None:
@@ -253,8 +260,7 @@ class PolicyNode(Node):
                               f"(it knows tasks 0..{len(tasks) - 1})")
         if current is not None and served is None and set(changes) & set(ACTING_PARAMS):
             # the checkpoint in service must be able to act so (e.g. iqn needs its one-pass model)
-            acting = {f"acting.{k}": v for k, v in self._acting_overrides(new).items() if v is not None}
-            current.policy.learner.config.replace(**acting)
+            current.policy.acting_config(**self._acting_overrides(new))
         return served
 
     def _after_set_parameters(self, old: PolicyParams, new: PolicyParams, served: Served | None,
@@ -288,7 +294,8 @@ class PolicyNode(Node):
     def _acting_overrides(self, params: PolicyParams | None = None) -> dict[str, Any]:
         p = params or self._params
         return {"steps": p.acting_steps or None, "num_candidates": p.num_candidates or None,
-                "candidates": p.acting_candidates or None}
+                "candidates": p.acting_candidates or None,
+                "shared_candidates": None if p.shared_candidates < 0 else p.shared_candidates}
 
     def _load(self, path: Path, source: str, params: PolicyParams | None = None) -> Served:
         from cugro_ros.core.cugro.policy import CuGROPolicy
