@@ -151,6 +151,40 @@ def test_a_comparison_pairs_runs_by_label_and_matches_the_finetune_margin(tmp_pa
     assert f"{tmp_path / 'results.json'} is not a benchmark aggregate (format 'cugro-results'" in err, err
 
 
+def test_a_variant_run_alone_is_measured_against_another_benchmarks_finetune_and_oracle(tmp_path, capsys):
+    """results-compare --against-references: a cugro-only run beside a benchmark of the baselines gets the
+    margin over finetune paired by run and the gap closed from the means, as one benchmark of all three would."""
+    from cugro_ros.core.evaluation.compare import against_references
+
+    seeds = {"a": {"collect_seed": 0, "seed": 0}, "b": {"collect_seed": 0, "seed": 1},
+             "c": {"collect_seed": 0, "seed": 2}}
+    whole = {"a": _doc({"finetune": 0.5, "oracle": 0.9, "cugro": 0.8}),
+             "b": _doc({"finetune": 0.7, "oracle": 1.1, "cugro": 1.1})}
+    references = aggregate({k: _doc({m: v["methods"][m]["final_average"] for m in ("finetune", "oracle")})
+                            for k, v in whole.items()}, {k: seeds[k] for k in "ab"})
+    variant = aggregate({"b": _doc({"cugro": 1.1}), "a": _doc({"cugro": 0.8}), "c": _doc({"cugro": 0.3})}, seeds)
+    doc = against_references(references, variant)
+    together = aggregate(whole, {k: seeds[k] for k in "ab"})["comparisons"]["cugro"]
+    assert doc["runs"] == ["a", "b"] and doc["unpaired"] == ["c"]
+    assert doc["gap_closed"] == pytest.approx(together["gap_closed"])
+    assert doc["ratio_to_oracle"] == pytest.approx(together["ratio_to_oracle"])
+    assert doc["margin_over_finetune"]["values"] == pytest.approx(together["margin_over_finetune"]["values"])
+    assert doc["oracle_above_finetune"] is True
+    with pytest.raises(ValueError, match="references has no method 'finetune'"):
+        against_references(variant, variant)
+    (tmp_path / "references.json").write_text(json.dumps(references))
+    (tmp_path / "variant.json").write_text(json.dumps(variant))
+    assert cugro_main(["results-compare", str(tmp_path / "references.json"), str(tmp_path / "variant.json"),
+                       "--against-references", "--json", str(tmp_path / "gap.json")]) == 0
+    out = capsys.readouterr().out
+    assert "gap closed 0.875" in out and "left out: c" in out and "paired run(s)" not in out, out
+    assert json.loads((tmp_path / "gap.json").read_text())["gap_closed"] == pytest.approx(0.875)
+    # the references lack finetune/oracle (e.g. the arguments swapped): named, exit 2
+    assert cugro_main(["results-compare", str(tmp_path / "variant.json"), str(tmp_path / "variant.json"),
+                       "--against-references"]) == 2
+    assert "has no method 'finetune'" in capsys.readouterr().err
+
+
 def test_a_summary_with_a_value_of_the_wrong_type_is_refused_naming_the_file(tmp_path, capsys):
     bad = tmp_path / "summary.json"
     bad.write_text(json.dumps({"families": {"x": {"seeds": [0], "tasks": [{}], "methods": {

@@ -9,6 +9,10 @@ their datasets and learner seeds give, per run r (same collection seed, same lea
 Pairing removes the spread the seeds share (a hard sequence is hard for both), so the interval of
 the difference is narrower than the two aggregates' intervals suggest. Runs only one side has are
 left out and counted.
+
+`against_references` is the other question a variant run asks: a method run alone with a new option,
+scored beside a benchmark that has the finetune and oracle (same datasets, seeds and episodes), gets
+the quality targets (margin over finetune, gap closed, ratio to oracle) against those baselines.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from cugro_ros.core.evaluation.aggregate import AGGREGATE_FORMAT, SUMMARY_METRICS, stats
+from cugro_ros.core.evaluation.aggregate import AGGREGATE_FORMAT, SUMMARY_METRICS, gap_and_ratio, stats
 
 COMPARISON_FORMAT = "cugro-comparison"
 
@@ -33,12 +37,7 @@ def _method(doc: Mapping[str, Any], name: str, where: str) -> Mapping[str, Any]:
         raise ValueError(f"{where} has no method '{name}' (has: {', '.join(doc.get('methods', {}))})") from None
 
 
-def compare(base: Mapping[str, Any], variant: Mapping[str, Any], method: str = "cugro",
-            variant_method: str | None = None, base_name: str = "base",
-            variant_name: str = "variant") -> dict[str, Any]:
-    """The paired comparison document of `method` in `base` against `variant_method` (default: the same)
-    in `variant`; both are aggregate documents of the same task sequence."""
-    variant_method = variant_method or method
+def _check_pair(base: Mapping[str, Any], variant: Mapping[str, Any], base_name: str, variant_name: str) -> None:
     for doc, name in ((base, base_name), (variant, variant_name)):
         if not isinstance(doc, Mapping) or doc.get("format") != AGGREGATE_FORMAT:
             got = doc.get("format") if isinstance(doc, Mapping) else type(doc).__name__
@@ -46,6 +45,15 @@ def compare(base: Mapping[str, Any], variant: Mapping[str, Any], method: str = "
                              f"the aggregate.json of `cugro benchmark-continual --seeds`)")
     if [t.get("index") for t in base["tasks"]] != [t.get("index") for t in variant["tasks"]]:
         raise ValueError(f"{base_name} and {variant_name} are benchmarks of different task sequences")
+
+
+def compare(base: Mapping[str, Any], variant: Mapping[str, Any], method: str = "cugro",
+            variant_method: str | None = None, base_name: str = "base",
+            variant_name: str = "variant") -> dict[str, Any]:
+    """The paired comparison document of `method` in `base` against `variant_method` (default: the same)
+    in `variant`; both are aggregate documents of the same task sequence."""
+    variant_method = variant_method or method
+    _check_pair(base, variant, base_name, variant_name)
     a, b = _method(base, method, base_name), _method(variant, variant_method, variant_name)
     paired = [label for label in a["runs"] if label in b["runs"]]
     if not paired:
@@ -63,6 +71,42 @@ def compare(base: Mapping[str, Any], variant: Mapping[str, Any], method: str = "
     return {"format": COMPARISON_FORMAT, "base": {"name": base_name, "method": method},
             "variant": {"name": variant_name, "method": variant_method}, "runs": paired,
             "unpaired": sorted(set(a["runs"]) ^ set(b["runs"])), "metrics": rows}
+
+
+def against_references(references: Mapping[str, Any], variant: Mapping[str, Any], method: str = "cugro",
+                       references_name: str = "references", variant_name: str = "variant") -> dict[str, Any]:
+    """The quality targets of `method` in `variant` against the finetune and oracle of `references`, for a
+    variant run without its own baselines (e.g. one method with a new option beside an entry's benchmark):
+    per run (same label) the margin over finetune, and over the runs all three have the gap closed
+    (mean A - mean F) / (mean O - mean F) and the ratio to oracle, as the aggregate computes them."""
+    _check_pair(references, variant, references_name, variant_name)
+    a = _per_label(_method(variant, method, variant_name), "final_average")
+    f = _per_label(_method(references, "finetune", references_name), "final_average")
+    o = _per_label(_method(references, "oracle", references_name), "final_average")
+    over = [label for label in f if label in a and label in o]   # the references' order, as compare's base
+    if not over:
+        raise ValueError(f"{variant_name} and {references_name} share no run (labels {list(a)} vs {list(f)})")
+    finals = {name: stats([values[label] for label in over]) for name, values in
+              ((method, a), ("finetune", f), ("oracle", o))}
+    margin = stats([None if a[label] is None or f[label] is None else a[label] - f[label] for label in over])
+    gap, ratio = gap_and_ratio(finals[method]["mean"], finals["finetune"]["mean"], finals["oracle"]["mean"])
+    oracle_above = (None if None in (finals["oracle"]["mean"], finals["finetune"]["mean"])
+                    else finals["oracle"]["mean"] > finals["finetune"]["mean"])
+    return {"method": method, "references": references_name, "variant": variant_name, "runs": over,
+            "unpaired": sorted(set(a) ^ set(over)), "final_average": finals, "margin_over_finetune": margin,
+            "gap_closed": gap, "ratio_to_oracle": ratio, "oracle_above_finetune": oracle_above}
+
+
+def format_against_references(doc: Mapping[str, Any]) -> str:
+    finals, m = doc["final_average"], doc["margin_over_finetune"]
+    ci = f", 95% [{m['ci95'][0]:+.3f}, {m['ci95'][1]:+.3f}]" if m["ci95"] else ""
+    gap = "-" if doc["gap_closed"] is None else f"{doc['gap_closed']:.3f}"
+    ratio = "-" if doc["ratio_to_oracle"] is None else f"{doc['ratio_to_oracle']:.3f}"
+    return (f"{doc['method']} ({doc['variant']}) against finetune and oracle of {doc['references']}, "
+            f"{len(doc['runs'])} run(s)" + (f"; left out: {', '.join(doc['unpaired'])}" if doc["unpaired"] else "")
+            + f"\nfinal average: {doc['method']} {_num(finals[doc['method']])}, finetune {_num(finals['finetune'])}, "
+            f"oracle {_num(finals['oracle'])}\nmargin over finetune {_num(m, signed=True)}{ci}; gap closed {gap}, "
+            f"ratio to oracle {ratio}")
 
 
 def _num(s: Mapping[str, Any], signed: bool = False) -> str:
