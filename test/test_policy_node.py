@@ -225,6 +225,8 @@ def test_parameters_are_validated_when_set(run_dir, harness_factory):
     own = h.policy.served.policy.stored_acting.num_candidates
     assert h.policy.set_parameters([Parameter("num_candidates", value=own + 3)])[0].successful
     assert h.policy.served.policy.acting.num_candidates == own + 3
+    h.spin_until(lambda: h.probe.active and h.probe.active[-1]["acting"]["num_candidates"] == own + 3,
+                 "~/active to show the acting in service")
     assert h.policy.set_parameters([Parameter("num_candidates", value=0)])[0].successful
     assert h.policy.served.policy.acting.num_candidates == own
     # candidates from the shared mu(a | s) need a checkpoint trained with condition dropout: refused, named

@@ -272,6 +272,7 @@ class PolicyNode(Node):
             self._serve(served)
         elif self.served is not None and any(getattr(old, k) != getattr(new, k) for k in ACTING_PARAMS):
             self.served.policy.set_acting(**self._acting_overrides())
+            self._active_pub.publish(common.json_msg(self.served.describe()))   # ~/active shows how it acts now
         if served is None and (old.task_index, old.seed) != (new.task_index, new.seed):
             self._update_head()
         if new.follow_announcements and not old.follow_announcements and self._last_announcement is not None:
