@@ -239,6 +239,10 @@ class _Replayer:
             publish_task(None)
             if t_last is not None:
                 self.publish_clock(t_last, force=True)
+            if self.args.fast:
+                # the next file's task message replaces this one in the latched depth-1 history: unacked
+                # (a subscriber whose side matched late, seen on a loaded CI machine), it would be lost
+                self.wait_acked()
         return sent
 
 
