@@ -102,3 +102,26 @@ def test_bad_seed_lists_are_refused_with_the_flag_named(tmp_path, capsys):
     assert "--seeds must list distinct seeds >= 0" in capsys.readouterr().err
     assert cugro_main([*base, "--summary", str(tmp_path / "s.json")]) == 2
     assert "need --seeds" in capsys.readouterr().err
+
+
+def test_one_method_per_run_keeps_the_other_methods_of_the_same_run(tmp_path, capsys):
+    # one process per method into one run directory (as on a 2-core machine): the second must not drop the first
+    data = _scripted_datasets(tmp_path)
+    out = tmp_path / "bench"
+    base = ["benchmark-continual", "--family", "halfcheetah_vel", "--tasks", "2", "--config", "test",
+            "--datasets", str(data), "--out", str(out), "--episodes", "1", "--eval-seed", "700"]
+    assert cugro_main([*base, "--methods", "finetune", "--quiet"]) == 0
+    first = json.loads((out / "results.json").read_text())["methods"]["finetune"]
+    assert cugro_main([*base, "--methods", "oracle", "--quiet"]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    assert list(doc["methods"]) == ["finetune", "oracle"] and doc["methods"]["finetune"] == first
+    assert "finetune" in (out / "table.txt").read_text() and "oracle" in (out / "table.txt").read_text()
+    capsys.readouterr()
+    # another evaluation is another run: the earlier methods are not mixed in, and the log says so
+    other = [a if a != "700" else "701" for a in base]
+    assert cugro_main([*other, "--methods", "oracle"]) == 0
+    printed = capsys.readouterr()
+    assert "method(s) finetune ran with a different config, evaluation; not kept" in printed.out + printed.err
+    doc = json.loads((out / "results.json").read_text())
+    assert list(doc["methods"]) == ["oracle"] and doc["evaluation"]["seed"] == 701
+    assert (out / "finetune" / "results.json").is_file()

@@ -4,7 +4,8 @@ One run (`run_benchmark`):
 
     OUT/datasets/            the collected datasets (reused when present, or --datasets DIR)
     OUT/<method>/task_NN/    each method's checkpoints (resumable), evaluations.json, results.json
-    OUT/results.json         all methods (docs/results-schema.md)
+    OUT/results.json         all methods (docs/results-schema.md); a run with fewer --methods keeps the
+                             other methods already there when tasks, datasets, config and evaluation match
     OUT/scores_<method>.png  OUT/final_scores.png   OUT/table.txt
 
 Several seeds (`run_seeds`): one run per (collection seed C, learner seed S), then the aggregate:
@@ -18,9 +19,10 @@ Several seeds (`run_seeds`): one run per (collection seed C, learner seed S), th
 
 from __future__ import annotations
 
+import json
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -93,6 +95,9 @@ def run_benchmark(family: str, num_tasks: int, config: CuGROConfig, methods: Seq
                                config.evaluation.seed, {"family": family, "profile": config.profile,
                                                         "dataset_files": [str(p) for p in paths],
                                                         "wall_seconds": round(time.perf_counter() - started, 1)})
+        # read at each write, not once: one process per method into one run directory must not drop the other's
+        kept = kept_methods(out / "results.json", doc, [m.name for m in methods], log)
+        doc["methods"] = {**kept, **doc["methods"]}
         write_json(out / "results.json", doc)
         return doc
 
@@ -112,6 +117,33 @@ def run_benchmark(family: str, num_tasks: int, config: CuGROConfig, methods: Seq
     (out / "table.txt").write_text(table + "\n")
     log.info("plots: " + ", ".join(str(p) for p in plots))
     return doc
+
+
+_SAME_RUN_KEYS = ("format", "tasks", "datasets", "config", "evaluation", "family")
+
+
+def kept_methods(path: Path, doc: Mapping[str, Any], running: Sequence[str],
+                 log: ProgressLog) -> dict[str, Any]:
+    """The methods of an earlier results.json at `path` that this run does not train, when that file is
+    of the same run (tasks, datasets, config, evaluation); else none, and the log says why (their own
+    OUT/<method>/results.json stay)."""
+    if not path.is_file():
+        return {}
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        log.info(f"{path}: not readable ({e}); its methods are not kept (each has OUT/<method>/results.json)")
+        return {}
+    others = {k: v for k, v in old.get("methods", {}).items() if k not in running} if isinstance(old, dict) else {}
+    if not others:
+        return {}
+    new = json.loads(json.dumps(doc))   # compare as written (tuples become lists)
+    differ = [k for k in _SAME_RUN_KEYS if old.get(k) != new.get(k)]
+    if differ:
+        log.info(f"{path}: method(s) {', '.join(others)} ran with a different {', '.join(differ)}; not kept "
+                 f"in the new results.json (each has its own OUT/<method>/results.json)")
+        return {}
+    return others
 
 
 def run_label(collect_seed: int, seed: int) -> str:

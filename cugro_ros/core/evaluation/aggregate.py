@@ -131,6 +131,21 @@ def gap_and_ratio(a: float | None, f: float | None, o: float | None) -> tuple[fl
     return ((a - f) / (o - f) if abs(o - f) > 1e-9 else None), (a / o if abs(o) > 1e-9 else None)
 
 
+def quality_targets(a: float, f: float, o: float) -> dict[str, Any]:
+    """The targets read from three mean final averages (method, finetune, oracle): gap closed, ratio to
+    oracle, and whether the oracle is above finetune (else the gap is not a gap)."""
+    gap, ratio = gap_and_ratio(a, f, o)
+    return {"gap_closed": gap, "ratio_to_oracle": ratio, "oracle_above_finetune": o > f}
+
+
+def interval_text(s: Mapping[str, Any], signed: bool = False) -> str | None:
+    """'[lo, hi]' of a stats block's 95% interval (3 decimals), None when it has none (n < 2)."""
+    if not s["ci95"]:
+        return None
+    lo, hi = s["ci95"]
+    return f"[{lo:+.3f}, {hi:+.3f}]" if signed else f"[{lo:.3f}, {hi:.3f}]"
+
+
 def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
                 methods: Sequence[str]) -> dict[str, Any]:
     """Each replay method against finetune and oracle on the final average (the quality targets),
@@ -157,8 +172,7 @@ def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
             ma, mf, mo = (stats(finals(n, over3))["mean"] for n in (name, "finetune", "oracle"))
             if None not in (ma, mf, mo):
                 entry["runs_with_oracle"] = len(over3)
-                entry["gap_closed"], entry["ratio_to_oracle"] = gap_and_ratio(ma, mf, mo)
-                entry["oracle_above_finetune"] = mo > mf
+                entry.update(quality_targets(ma, mf, mo))
         out[name] = entry
     return out
 
@@ -190,8 +204,8 @@ def format_aggregate_table(doc: Mapping[str, Any]) -> str:
                      f"{_pm(m['backward_transfer'], 15)} " + " ".join(_pm(s, 15) for s in m["final_scores"]))
     for name, c in doc["comparisons"].items():
         margin = c["margin_over_finetune"]
-        ci = margin["ci95"]
-        text = f"{name} - finetune: {_pm(margin)}" + (f", 95% interval [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+        ci = interval_text(margin)
+        text = f"{name} - finetune: {_pm(margin)}" + (f", 95% interval {ci}" if ci else "")
         if c.get("gap_closed") is not None:
             text += f"; gap closed {c['gap_closed']:.3f}, ratio to oracle {c['ratio_to_oracle']:.3f}"
         lines.append(text)

@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from cugro_ros.core.evaluation.aggregate import AGGREGATE_FORMAT, SUMMARY_METRICS, gap_and_ratio, stats
+from cugro_ros.core.evaluation.aggregate import AGGREGATE_FORMAT, SUMMARY_METRICS, interval_text, quality_targets, stats
 
 COMPARISON_FORMAT = "cugro-comparison"
 
@@ -89,17 +89,17 @@ def against_references(references: Mapping[str, Any], variant: Mapping[str, Any]
     finals = {name: stats([values[label] for label in over]) for name, values in
               ((method, a), ("finetune", f), ("oracle", o))}
     margin = stats([None if a[label] is None or f[label] is None else a[label] - f[label] for label in over])
-    gap, ratio = gap_and_ratio(finals[method]["mean"], finals["finetune"]["mean"], finals["oracle"]["mean"])
-    oracle_above = (None if None in (finals["oracle"]["mean"], finals["finetune"]["mean"])
-                    else finals["oracle"]["mean"] > finals["finetune"]["mean"])
+    means = [finals[name]["mean"] for name in (method, "finetune", "oracle")]
+    targets = (quality_targets(*means) if None not in means
+               else {"gap_closed": None, "ratio_to_oracle": None, "oracle_above_finetune": None})
     return {"method": method, "references": references_name, "variant": variant_name, "runs": over,
             "unpaired": sorted(set(a) ^ set(over)), "final_average": finals, "margin_over_finetune": margin,
-            "gap_closed": gap, "ratio_to_oracle": ratio, "oracle_above_finetune": oracle_above}
+            **targets}
 
 
 def format_against_references(doc: Mapping[str, Any]) -> str:
     finals, m = doc["final_average"], doc["margin_over_finetune"]
-    ci = f", 95% [{m['ci95'][0]:+.3f}, {m['ci95'][1]:+.3f}]" if m["ci95"] else ""
+    ci = f", 95% {interval_text(m, signed=True)}" if m["ci95"] else ""
     gap = "-" if doc["gap_closed"] is None else f"{doc['gap_closed']:.3f}"
     ratio = "-" if doc["ratio_to_oracle"] is None else f"{doc['ratio_to_oracle']:.3f}"
     return (f"{doc['method']} ({doc['variant']}) against finetune and oracle of {doc['references']}, "
@@ -129,6 +129,6 @@ def format_comparison(doc: Mapping[str, Any]) -> str:
                 lines.append(f"| {name} | {row['base']['mean']:.0f} | {row['variant']['mean']:.0f} | "
                              f"{d['mean']:+.0f} | - |")
             continue
-        ci = f"[{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}]" if d["ci95"] else "-"
+        ci = interval_text(d, signed=True) or "-"
         lines.append(f"| {name} | {_num(row['base'])} | {_num(row['variant'])} | {_num(d, signed=True)} | {ci} |")
     return "\n".join(lines)
