@@ -96,8 +96,7 @@ def run_benchmark(family: str, num_tasks: int, config: CuGROConfig, methods: Seq
                                                         "dataset_files": [str(p) for p in paths],
                                                         "wall_seconds": round(time.perf_counter() - started, 1)})
         # read at each write, not once: one process per method into one run directory must not drop the other's
-        kept = kept_methods(out / "results.json", doc, [m.name for m in methods], log)
-        doc["methods"] = {**kept, **doc["methods"]}
+        doc["methods"] = {**kept_methods(out / "results.json", doc, log), **doc["methods"]}
         write_json(out / "results.json", doc)
         return doc
 
@@ -122,11 +121,11 @@ def run_benchmark(family: str, num_tasks: int, config: CuGROConfig, methods: Seq
 _SAME_RUN_KEYS = ("format", "tasks", "datasets", "config", "evaluation", "family")
 
 
-def kept_methods(path: Path, doc: Mapping[str, Any], running: Sequence[str],
-                 log: ProgressLog) -> dict[str, Any]:
-    """The methods of an earlier results.json at `path` that this run does not train, when that file is
-    of the same run (tasks, datasets, config, evaluation); else none, and the log says why (their own
-    OUT/<method>/results.json stay)."""
+def kept_methods(path: Path, doc: Mapping[str, Any], log: ProgressLog) -> dict[str, Any]:
+    """The methods of an earlier results.json at `path` when that file is of the same run (tasks, datasets,
+    config, evaluation): kept until this run replaces them, so a method trained by another process, or not
+    yet finished by this one, stays. Of another run: none, and the log says which keys differ (each
+    method's own OUT/<method>/results.json stays)."""
     if not path.is_file():
         return {}
     try:
@@ -134,16 +133,18 @@ def kept_methods(path: Path, doc: Mapping[str, Any], running: Sequence[str],
     except (OSError, ValueError) as e:
         log.info(f"{path}: not readable ({e}); its methods are not kept (each has OUT/<method>/results.json)")
         return {}
-    others = {k: v for k, v in old.get("methods", {}).items() if k not in running} if isinstance(old, dict) else {}
-    if not others:
+    methods = old.get("methods") if isinstance(old, dict) else None
+    if not isinstance(methods, dict) or not methods:
         return {}
     new = json.loads(json.dumps(doc))   # compare as written (tuples become lists)
     differ = [k for k in _SAME_RUN_KEYS if old.get(k) != new.get(k)]
     if differ:
-        log.info(f"{path}: method(s) {', '.join(others)} ran with a different {', '.join(differ)}; not kept "
-                 f"in the new results.json (each has its own OUT/<method>/results.json)")
+        dropped = [k for k in methods if k not in new["methods"]]
+        if dropped:   # once: the file written next is this run's
+            log.info(f"{path}: method(s) {', '.join(dropped)} ran with a different {', '.join(differ)}; not "
+                     f"kept in the new results.json (each has its own OUT/<method>/results.json)")
         return {}
-    return others
+    return methods
 
 
 def run_label(collect_seed: int, seed: int) -> str:
