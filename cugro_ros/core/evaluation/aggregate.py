@@ -131,11 +131,12 @@ def gap_and_ratio(a: float | None, f: float | None, o: float | None) -> tuple[fl
     return ((a - f) / (o - f) if abs(o - f) > 1e-9 else None), (a / o if abs(o) > 1e-9 else None)
 
 
-def quality_targets(a: float, f: float, o: float) -> dict[str, Any]:
+def quality_targets(a: float | None, f: float | None, o: float | None) -> dict[str, Any]:
     """The targets read from three mean final averages (method, finetune, oracle): gap closed, ratio to
-    oracle, and whether the oracle is above finetune (else the gap is not a gap)."""
+    oracle, and whether the oracle is above finetune (else the gap is not a gap); None where undefined."""
     gap, ratio = gap_and_ratio(a, f, o)
-    return {"gap_closed": gap, "ratio_to_oracle": ratio, "oracle_above_finetune": o > f}
+    return {"gap_closed": gap, "ratio_to_oracle": ratio,
+            "oracle_above_finetune": None if None in (o, f) else o > f}
 
 
 def interval_text(s: Mapping[str, Any], signed: bool = False) -> str | None:

@@ -89,9 +89,7 @@ def against_references(references: Mapping[str, Any], variant: Mapping[str, Any]
     finals = {name: stats([values[label] for label in over]) for name, values in
               ((method, a), ("finetune", f), ("oracle", o))}
     margin = stats([None if a[label] is None or f[label] is None else a[label] - f[label] for label in over])
-    means = [finals[name]["mean"] for name in (method, "finetune", "oracle")]
-    targets = (quality_targets(*means) if None not in means
-               else {"gap_closed": None, "ratio_to_oracle": None, "oracle_above_finetune": None})
+    targets = quality_targets(*(finals[name]["mean"] for name in (method, "finetune", "oracle")))
     return {"method": method, "references": references_name, "variant": variant_name, "runs": over,
             "unpaired": sorted(set(a) ^ set(over)), "final_average": finals, "margin_over_finetune": margin,
             **targets}
@@ -99,7 +97,8 @@ def against_references(references: Mapping[str, Any], variant: Mapping[str, Any]
 
 def format_against_references(doc: Mapping[str, Any]) -> str:
     finals, m = doc["final_average"], doc["margin_over_finetune"]
-    ci = f", 95% {interval_text(m, signed=True)}" if m["ci95"] else ""
+    ci = interval_text(m, signed=True)
+    ci = f", 95% {ci}" if ci else ""
     gap = "-" if doc["gap_closed"] is None else f"{doc['gap_closed']:.3f}"
     ratio = "-" if doc["ratio_to_oracle"] is None else f"{doc['ratio_to_oracle']:.3f}"
     return (f"{doc['method']} ({doc['variant']}) against finetune and oracle of {doc['references']}, "
