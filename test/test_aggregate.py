@@ -11,7 +11,9 @@ from cugro_ros.core.evaluation.aggregate import (
     README_BEGIN,
     README_END,
     aggregate,
+    format_aggregate_table,
     format_summary_table,
+    gap_closed_interval,
     merge_summary,
     replace_readme_table,
     stats,
@@ -151,6 +153,32 @@ def test_a_comparison_pairs_runs_by_label_and_matches_the_finetune_margin(tmp_pa
     assert f"{tmp_path / 'results.json'} is not a benchmark aggregate (format 'cugro-results'" in err, err
 
 
+def test_the_gap_closed_interval_is_fiellers_paired_by_run():
+    """Information beside the target (which reads the ratio of the means): Fieller's 95% set for
+    mean(a - f) / mean(o - f). Its ends solve the paired t-test's equality; with a denominator that does
+    not vary it is the numerator's t interval scaled; it is None when the denominator is not clear of zero."""
+    import numpy as np
+
+    a, f, o = [0.96, 0.95, 0.97, 0.955, 0.962], [0.90, 0.93, 0.92, 0.89, 0.94], [0.975, 0.97, 0.978, 0.972, 0.976]
+    lo, hi = gap_closed_interval(a, f, o)
+    x, y = np.subtract(a, f), np.subtract(o, f)
+    gap = x.mean() / y.mean()
+    assert lo < gap < hi
+    t = t975(len(x) - 1)
+    for g in (lo, hi):                     # (mean(x - g y))^2 = t^2 var(x - g y) / n at both ends
+        d = x - g * y
+        assert d.mean() ** 2 == pytest.approx(t * t * d.var(ddof=1) / len(d), rel=1e-9)
+    steady = gap_closed_interval([0.8, 1.1], [0.5, 0.7], [0.9, 1.1])    # o - f = 0.4 in both runs
+    assert steady == pytest.approx([v / 0.4 for v in stats([0.3, 0.4])["ci95"]])
+    assert gap_closed_interval([0.8], [0.5], [0.9]) is None
+    assert gap_closed_interval([0.8, 0.9, 0.85], [0.5, 0.6, 0.55], [0.9, 0.4, 0.62]) is None  # o - f straddles 0
+    runs = {"a": _doc({"finetune": 0.5, "oracle": 0.9, "cugro": 0.8}),
+            "b": _doc({"finetune": 0.7, "oracle": 1.1, "cugro": 1.1})}
+    agg = aggregate(runs, {"a": {"collect_seed": 0, "seed": 0}, "b": {"collect_seed": 0, "seed": 1}})
+    assert agg["comparisons"]["cugro"]["gap_closed_ci95"] == pytest.approx(steady)
+    assert "gap closed 0.875 (95% [-0.713, 2.463])" in format_aggregate_table(agg)
+
+
 def test_a_variant_run_alone_is_measured_against_another_benchmarks_finetune_and_oracle(tmp_path, capsys):
     """results-compare --against-references: a cugro-only run beside a benchmark of the baselines gets the
     margin over finetune paired by run and the gap closed from the means, as one benchmark of all three would."""
@@ -177,7 +205,8 @@ def test_a_variant_run_alone_is_measured_against_another_benchmarks_finetune_and
     assert cugro_main(["results-compare", str(tmp_path / "references.json"), str(tmp_path / "variant.json"),
                        "--against-references", "--json", str(tmp_path / "gap.json")]) == 0
     out = capsys.readouterr().out
-    assert "gap closed 0.875" in out and "left out: c" in out and "paired run(s)" not in out, out
+    assert "gap closed 0.875 (95% [-0.713, 2.463])" in out and "left out: c" in out and "paired run(s)" not in out, out
+    assert doc["gap_closed_ci95"] == pytest.approx(together["gap_closed_ci95"])
     assert json.loads((tmp_path / "gap.json").read_text())["gap_closed"] == pytest.approx(0.875)
     # the references lack finetune/oracle (e.g. the arguments swapped): named, exit 2
     assert cugro_main(["results-compare", str(tmp_path / "variant.json"), str(tmp_path / "variant.json"),

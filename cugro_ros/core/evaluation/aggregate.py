@@ -131,12 +131,43 @@ def gap_and_ratio(a: float | None, f: float | None, o: float | None) -> tuple[fl
     return ((a - f) / (o - f) if abs(o - f) > 1e-9 else None), (a / o if abs(o) > 1e-9 else None)
 
 
-def quality_targets(a: float | None, f: float | None, o: float | None) -> dict[str, Any]:
+def gap_closed_interval(a: Sequence[float], f: Sequence[float], o: Sequence[float]) -> list[float] | None:
+    """Fieller's 95% interval for the gap closed mean(a - f) / mean(o - f), paired by run (ours).
+
+    The target reads the ratio of the means (`gap_and_ratio`); this only says how far the seeds pin it
+    down. With x = a - f and y = o - f per run, the G that a paired t-test of mean(x - G y) = 0 does not
+    reject: (mean_x - G mean_y)^2 <= t^2 var(mean_x - G mean_y), a quadratic in G. None with fewer than
+    two runs, or when mean_y itself is not clear of zero at 95% (the set is then unbounded).
+    """
+    x = np.asarray(a, dtype=float) - np.asarray(f, dtype=float)
+    y = np.asarray(o, dtype=float) - np.asarray(f, dtype=float)
+    n = len(x)
+    if n < 2 or not (np.isfinite(x).all() and np.isfinite(y).all()):
+        return None
+    t2 = t975(n - 1) ** 2
+    (vxx, vxy), (_, vyy) = np.cov(x, y, ddof=1) / n              # variances of the two means, and covariance
+    mx, my = float(x.mean()), float(y.mean())
+    qa, qb, qc = my * my - t2 * vyy, -2.0 * (mx * my - t2 * vxy), mx * mx - t2 * vxx
+    disc = qb * qb - 4.0 * qa * qc
+    if qa <= 0 or disc < 0:
+        return None
+    root = math.sqrt(disc)
+    return [(-qb - root) / (2 * qa), (-qb + root) / (2 * qa)]
+
+
+def quality_targets(a: float | None, f: float | None, o: float | None,
+                    runs: tuple[Sequence[float | None], ...] | None = None) -> dict[str, Any]:
     """The targets read from three mean final averages (method, finetune, oracle): gap closed, ratio to
-    oracle, and whether the oracle is above finetune (else the gap is not a gap); None where undefined."""
+    oracle, and whether the oracle is above finetune (else the gap is not a gap); None where undefined.
+    With `runs` (the three methods' final averages per run, paired) also the gap closed's Fieller 95%
+    interval, where every run has all three."""
     gap, ratio = gap_and_ratio(a, f, o)
-    return {"gap_closed": gap, "ratio_to_oracle": ratio,
-            "oracle_above_finetune": None if None in (o, f) else o > f}
+    out = {"gap_closed": gap, "ratio_to_oracle": ratio,
+           "oracle_above_finetune": None if None in (o, f) else o > f}
+    if runs is not None:
+        rows = [r for r in zip(*runs, strict=True) if None not in r]
+        out["gap_closed_ci95"] = gap_closed_interval(*zip(*rows, strict=True)) if rows else None
+    return out
 
 
 def interval_text(s: Mapping[str, Any], signed: bool = False) -> str | None:
@@ -145,6 +176,12 @@ def interval_text(s: Mapping[str, Any], signed: bool = False) -> str | None:
         return None
     lo, hi = s["ci95"]
     return f"[{lo:+.3f}, {hi:+.3f}]" if signed else f"[{lo:.3f}, {hi:.3f}]"
+
+
+def gap_interval_text(targets: Mapping[str, Any]) -> str:
+    """' (95% [lo, hi])' of a targets block's gap-closed interval, '' where it has none."""
+    ci = targets.get("gap_closed_ci95")
+    return f" (95% [{ci[0]:.3f}, {ci[1]:.3f}])" if ci else ""
 
 
 def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
@@ -170,10 +207,11 @@ def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
                                                                                                     strict=True)])}
         over3 = having(name, "finetune", "oracle")
         if over3:
-            ma, mf, mo = (stats(finals(n, over3))["mean"] for n in (name, "finetune", "oracle"))
+            per_run = tuple(finals(n, over3) for n in (name, "finetune", "oracle"))
+            ma, mf, mo = (stats(values)["mean"] for values in per_run)
             if None not in (ma, mf, mo):
                 entry["runs_with_oracle"] = len(over3)
-                entry.update(quality_targets(ma, mf, mo))
+                entry.update(quality_targets(ma, mf, mo, per_run))
         out[name] = entry
     return out
 
@@ -208,7 +246,8 @@ def format_aggregate_table(doc: Mapping[str, Any]) -> str:
         ci = interval_text(margin)
         text = f"{name} - finetune: {_pm(margin)}" + (f", 95% interval {ci}" if ci else "")
         if c.get("gap_closed") is not None:
-            text += f"; gap closed {c['gap_closed']:.3f}, ratio to oracle {c['ratio_to_oracle']:.3f}"
+            text += (f"; gap closed {c['gap_closed']:.3f}{gap_interval_text(c)}, "
+                     f"ratio to oracle {c['ratio_to_oracle']:.3f}")
         lines.append(text)
     if doc.get("partial"):
         lines.append(f"(not in every run yet: {', '.join(doc['partial'])})")

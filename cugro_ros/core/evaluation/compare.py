@@ -20,7 +20,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from cugro_ros.core.evaluation.aggregate import AGGREGATE_FORMAT, SUMMARY_METRICS, interval_text, quality_targets, stats
+from cugro_ros.core.evaluation.aggregate import (
+    AGGREGATE_FORMAT,
+    SUMMARY_METRICS,
+    gap_interval_text,
+    interval_text,
+    quality_targets,
+    stats,
+)
 
 COMPARISON_FORMAT = "cugro-comparison"
 
@@ -89,7 +96,8 @@ def against_references(references: Mapping[str, Any], variant: Mapping[str, Any]
     finals = {name: stats([values[label] for label in over]) for name, values in
               ((method, a), ("finetune", f), ("oracle", o))}
     margin = stats([None if a[label] is None or f[label] is None else a[label] - f[label] for label in over])
-    targets = quality_targets(*(finals[name]["mean"] for name in (method, "finetune", "oracle")))
+    targets = quality_targets(*(finals[name]["mean"] for name in (method, "finetune", "oracle")),
+                              runs=tuple(finals[name]["values"] for name in (method, "finetune", "oracle")))
     return {"method": method, "references": references_name, "variant": variant_name, "runs": over,
             "unpaired": sorted(set(a) ^ set(over)), "final_average": finals, "margin_over_finetune": margin,
             **targets}
@@ -99,7 +107,7 @@ def format_against_references(doc: Mapping[str, Any]) -> str:
     finals, m = doc["final_average"], doc["margin_over_finetune"]
     ci = interval_text(m, signed=True)
     ci = f", 95% {ci}" if ci else ""
-    gap = "-" if doc["gap_closed"] is None else f"{doc['gap_closed']:.3f}"
+    gap = "-" if doc["gap_closed"] is None else f"{doc['gap_closed']:.3f}{gap_interval_text(doc)}"
     ratio = "-" if doc["ratio_to_oracle"] is None else f"{doc['ratio_to_oracle']:.3f}"
     return (f"{doc['method']} ({doc['variant']}) against finetune and oracle of {doc['references']}, "
             f"{len(doc['runs'])} run(s)" + (f"; left out: {', '.join(doc['unpaired'])}" if doc["unpaired"] else "")
