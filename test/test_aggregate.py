@@ -177,6 +177,12 @@ def test_the_gap_closed_interval_is_fiellers_paired_by_run():
     agg = aggregate(runs, {"a": {"collect_seed": 0, "seed": 0}, "b": {"collect_seed": 0, "seed": 1}})
     assert agg["comparisons"]["cugro"]["gap_closed_ci95"] == pytest.approx(steady)
     assert "gap closed 0.875 (95% [-0.713, 2.463])" in format_aggregate_table(agg)
+    wide = {label: _doc({"finetune": fin, "oracle": ora, "cugro": cug}) for label, (fin, ora, cug) in
+            {"a": (0.5, 0.9, 0.8), "b": (0.6, 0.4, 0.9), "c": (0.55, 0.62, 0.85)}.items()}
+    seeds = {label: {"collect_seed": 0, "seed": i} for i, label in enumerate(wide)}
+    unbounded = aggregate(wide, seeds)["comparisons"]["cugro"]
+    assert unbounded["gap_closed_ci95"] is None and unbounded["gap_closed_paired_runs"] == 3
+    assert "(95% unbounded)" in format_aggregate_table(aggregate(wide, seeds))
 
 
 def test_a_variant_run_alone_is_measured_against_another_benchmarks_finetune_and_oracle(tmp_path, capsys):

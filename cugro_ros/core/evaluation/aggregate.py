@@ -167,6 +167,7 @@ def quality_targets(a: float | None, f: float | None, o: float | None,
     if runs is not None:
         rows = [r for r in zip(*runs, strict=True) if None not in r]
         out["gap_closed_ci95"] = gap_closed_interval(*zip(*rows, strict=True)) if rows else None
+        out["gap_closed_paired_runs"] = len(rows)
     return out
 
 
@@ -179,9 +180,12 @@ def interval_text(s: Mapping[str, Any], signed: bool = False) -> str | None:
 
 
 def gap_interval_text(targets: Mapping[str, Any]) -> str:
-    """' (95% [lo, hi])' of a targets block's gap-closed interval, '' where it has none."""
+    """' (95% [lo, hi])' of a targets block's gap-closed interval, ' (95% unbounded)' where two or more
+    paired runs leave it unbounded, '' where it was not computed (one run, or a block without it)."""
     ci = targets.get("gap_closed_ci95")
-    return f" (95% [{ci[0]:.3f}, {ci[1]:.3f}])" if ci else ""
+    if ci:
+        return f" (95% [{ci[0]:.3f}, {ci[1]:.3f}])"
+    return " (95% unbounded)" if targets.get("gap_closed_paired_runs", 0) >= 2 else ""
 
 
 def comparisons(runs: Mapping[str, Mapping[str, Any]], labels: Sequence[str],
@@ -352,7 +356,7 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
                      f"{ev.get('episodes')} evaluation episodes per cell from seed {ev.get('seed')}; "
                      f"runs (collection seed, learner seed): {runs}")
     lines = notes + ["", "| family | method | runs | final average | learned average | mean forgetting | BWT "
-                             "| gap closed | vs oracle |",
+                             "| gap closed (95%) | vs oracle |",
                      "|---|---|---|---|---|---|---|---|---|"]
     for family, entry in summary["families"].items():
         cells = {name: {metric: stats(m.get(metric, [])) for metric in SUMMARY_METRICS}
@@ -360,8 +364,12 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
         f, o = (cells.get(ref, {}).get("final_average", {}).get("mean") for ref in ("finetune", "oracle"))
         for name, c in cells.items():
             fa = c["final_average"]
-            gap, ratio = gap_and_ratio(fa["mean"], f, o) if name not in REFERENCES else (None, None)
-            shown = ["-", "-"] if gap is None else [f"{gap:.3f}", "-" if ratio is None else f"{ratio:.3f}"]
+            targets = {} if name in REFERENCES else quality_targets(
+                fa["mean"], f, o, runs=tuple(entry["methods"].get(n, {}).get("final_average") or [None] * fa["n"]
+                                             for n in (name, "finetune", "oracle")))
+            gap, ratio = targets.get("gap_closed"), targets.get("ratio_to_oracle")
+            shown = (["-", "-"] if gap is None else
+                     [f"{gap:.3f}{gap_interval_text(targets)}", "-" if ratio is None else f"{ratio:.3f}"])
             lines.append(f"| {family} | {name} | {fa['n']} | {_pm(fa)} | {_pm(c['learned_average'])} "
                          f"| {_pm(c['mean_forgetting'])} "
                          f"| {_pm(c['backward_transfer'])} | {shown[0]} | {shown[1]} |")
