@@ -183,6 +183,10 @@ def test_the_gap_closed_interval_is_fiellers_paired_by_run():
     unbounded = aggregate(wide, seeds)["comparisons"]["cugro"]
     assert unbounded["gap_closed_ci95"] is None and unbounded["gap_closed_paired_runs"] == 3
     assert "(95% unbounded)" in format_aggregate_table(aggregate(wide, seeds))
+    # a summary family without its oracle yet (and a seed not finished): no gap, no interval, no error
+    partial = {"families": {"fam": {"seeds": [0, 1, 2], "methods": {
+        "cugro": {"final_average": [0.8, None, 0.9]}, "finetune": {"final_average": [0.5, 0.6, 0.55]}}}}}
+    assert "| fam | cugro | 2 | 0.850 ± 0.071 | - | - | - | - | - |" in format_summary_table(partial)
 
 
 def test_a_variant_run_alone_is_measured_against_another_benchmarks_finetune_and_oracle(tmp_path, capsys):

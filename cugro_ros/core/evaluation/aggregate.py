@@ -364,9 +364,10 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
         f, o = (cells.get(ref, {}).get("final_average", {}).get("mean") for ref in ("finetune", "oracle"))
         for name, c in cells.items():
             fa = c["final_average"]
-            targets = {} if name in REFERENCES else quality_targets(
-                fa["mean"], f, o, runs=tuple(entry["methods"].get(n, {}).get("final_average") or [None] * fa["n"]
-                                             for n in (name, "finetune", "oracle")))
+            # the per-seed lists are aligned by seed (summary.json); without both references there is no gap
+            paired = (None if None in (f, o) else
+                      tuple(entry["methods"][n].get("final_average", []) for n in (name, "finetune", "oracle")))
+            targets = {} if name in REFERENCES else quality_targets(fa["mean"], f, o, runs=paired)
             gap, ratio = targets.get("gap_closed"), targets.get("ratio_to_oracle")
             shown = (["-", "-"] if gap is None else
                      [f"{gap:.3f}{gap_interval_text(targets)}", "-" if ratio is None else f"{ratio:.3f}"])
