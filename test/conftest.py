@@ -22,6 +22,21 @@ def ros_domain_id() -> int:
     return int(os.environ["ROS_DOMAIN_ID"])
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _no_ros2_daemon_left():
+    """The first `ros2 topic` / `ros2 param` / `ros2 node` command of a test starts ros2cli's daemon for
+    this session's domain, and it outlives the session: stopped when the session ends."""
+    yield
+    import shutil
+    import subprocess
+
+    from helpers import subprocess_env
+
+    if shutil.which("ros2"):
+        subprocess.run(["ros2", "daemon", "stop"], env=subprocess_env(), capture_output=True, timeout=30,
+                       check=False)
+
+
 @pytest.fixture
 def rclpy_context():
     """A fresh rclpy Context per test; shut down afterwards even if the test fails."""

@@ -61,7 +61,7 @@ def subprocess_env(**extra: str) -> dict[str, str]:
     """This session's ROS_DOMAIN_ID / discovery range (conftest), the install prefix on the ament index,
     unbuffered output, one OpenMP thread unless set."""
     env = dict(os.environ)
-    venv = pathlib.Path(sys.executable).resolve().parents[1]
+    venv = pathlib.Path(sys.prefix)
     env["AMENT_PREFIX_PATH"] = f"{INSTALL_PREFIX}:{venv}"
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("OMP_NUM_THREADS", "1")

@@ -1,75 +1,104 @@
-"""launch/continual.launch.py under launch_testing: ros2 launch's own machinery starts the file (test
-profile, in a namespace of its own, from a scratch working directory for the profile's relative paths)
-and every node's first status arrives on /<namespace>/diagnostics; after launch's SIGINT every node
-exits 0.
-
-Needs launch, launch_ros and launch_testing (the apt path: ros-jazzy-launch-testing-ros). On the pip
-path they cannot be installed (launch_ros needs composition_interfaces, which has no wheel), so the
-module is skipped with that reason; test/test_outside_clients.py starts the launch file's nodes (its
-own Node list, read by running the file) as launch would, and `cugro pipeline` is the tested entry point.
+"""launch/continual.launch.py under `ros2 launch`, as a ROS user starts it: the test profile from a fresh
+working directory (the profile's relative paths land there), every task recorded, learned and served (seen
+from outside over the topics), then Ctrl-C to the terminal's process group: launch and every node exit 0
+with no traceback and no escalation to SIGTERM. Again in a namespace with use_sim_time.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
+import json
 import time
-import unittest
 
 import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_tools import Command, requires_ros2, ros2, wait_for_nodes
+from std_msgs.msg import Float64MultiArray, String
 
-REASON = ("launch_ros / launch_testing are not installed (pip path: launch_ros needs composition_interfaces, "
-          "which has no wheel); test_outside_clients.py starts the launch file's nodes as launch would")
-pytest.importorskip("launch_testing", reason=REASON)
-pytest.importorskip("launch_ros", reason=REASON)
+from cugro_ros.runs.topology import NODES
 
-import launch_testing.actions  # noqa: E402
-import launch_testing.asserts  # noqa: E402
-import rclpy  # noqa: E402
-from ament_index_python.packages import get_package_share_directory  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from launch.actions import IncludeLaunchDescription  # noqa: E402
-from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-
-from cugro_ros.runs.topology import NODES, node_namespace  # noqa: E402
-from launch import LaunchDescription  # noqa: E402
-
-NAMESPACE = "launch_test"
-EXPECTED = {f"{node_namespace(n, NAMESPACE)}/{n.name}" for n in NODES}
+pytestmark = requires_ros2
+LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TASKS = 2   # config/pipeline_test.yaml
 
 
-@pytest.mark.launch_test
-def generate_test_description():
-    os.chdir(tempfile.mkdtemp(prefix="cugro_launch_test_"))   # the profile's relative paths land here
-    launch_file = os.path.join(get_package_share_directory("cugro_ros"), "launch", "continual.launch.py")
-    return LaunchDescription([
-        IncludeLaunchDescription(PythonLaunchDescriptionSource(launch_file),
-                                 launch_arguments={"profile": "test", "namespace": NAMESPACE}.items()),
-        launch_testing.actions.ReadyToTest(),
-    ])
+class Observer:
+    """Someone watching the pipeline from outside: the announcements (latched) and the served actions."""
+
+    def __init__(self, context, namespace: str):
+        import rclpy
+
+        self.node = rclpy.create_node("launch_observer", context=context)
+        self.datasets: list[dict] = []
+        self.checkpoints: list[dict] = []
+        self.active: list[dict] = []
+        self.actions_after_last_active = 0
+        ns = namespace
+        self.node.create_subscription(String, f"{ns}/dataset", lambda m: self.datasets.append(json.loads(m.data)),
+                                      LATCHED)
+        self.node.create_subscription(String, f"{ns}/checkpoint",
+                                      lambda m: self.checkpoints.append(json.loads(m.data)), LATCHED)
+        self.node.create_subscription(String, f"{ns}/eval/policy/active", self._on_active, LATCHED)
+        self.node.create_subscription(Float64MultiArray, f"{ns}/eval/action", self._on_action, 10)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def _on_active(self, msg) -> None:
+        self.active.append(json.loads(msg.data))
+        self.actions_after_last_active = 0
+
+    def _on_action(self, msg) -> None:
+        self.actions_after_last_active += 1
+
+    def every_task_served(self) -> bool:
+        return (len({d["path"] for d in self.datasets}) == TASKS
+                and any(c["num_tasks"] == TASKS for c in self.checkpoints)
+                and bool(self.active) and self.active[-1]["num_tasks"] == TASKS
+                and self.actions_after_last_active >= 5)
+
+    def state(self) -> str:
+        return (f"datasets {len(self.datasets)}, checkpoints {[c['num_tasks'] for c in self.checkpoints]}, "
+                f"policy serving {[a['num_tasks'] for a in self.active]}, "
+                f"actions since {self.actions_after_last_active}")
 
 
-class TestEveryNodeReports(unittest.TestCase):
-    def test_every_node_publishes_its_first_diagnostics(self):
-        context = rclpy.Context()
-        rclpy.init(context=context)
-        try:
-            node = rclpy.create_node("launch_test_observer", context=context)
-            seen: set[str] = set()
-            node.create_subscription(DiagnosticArray, f"/{NAMESPACE}/diagnostics",
-                                     lambda msg: seen.update(s.name for s in msg.status), 50)
-            executor = SingleThreadedExecutor(context=context)
-            executor.add_node(node)
-            deadline = time.monotonic() + 120
-            while not EXPECTED <= seen and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.2)
-            self.assertLessEqual(EXPECTED, seen, f"no diagnostics from {sorted(EXPECTED - seen)}")
-        finally:
-            context.try_shutdown()
+@pytest.mark.parametrize("arguments,namespace", [
+    ("profile:=test", ""),
+    ("profile:=test namespace:=/robot1 use_sim_time:=true", "/robot1"),
+], ids=["root", "namespace_sim_time"])
+def test_launch_records_learns_serves_every_task_and_stops_on_ctrl_c(tmp_path, rclpy_context, arguments, namespace):
+    cwd = tmp_path / "fresh"
+    cwd.mkdir()
+    launch = Command(f"ros2 launch cugro_ros continual.launch.py {arguments}", cwd=cwd, log=tmp_path / "launch.log")
+    observer = Observer(rclpy_context, namespace)
+    try:
+        deadline = time.monotonic() + 180
+        while not observer.every_task_served():
+            assert launch.alive(), f"ros2 launch exited early:\n{launch.output()[-4000:]}"
+            assert time.monotonic() < deadline, f"not every task served after 180 s ({observer.state()}):\n" \
+                                                f"{launch.output()[-4000:]}"
+            observer.executor.spin_once(timeout_sec=0.05)
+        if namespace:   # use_sim_time reached every node but the simulators (the clocks)
+            names = {node: f"{namespace}{'/' + node.namespace if node.namespace else ''}/{node.name}"
+                     for node in NODES}
+            wait_for_nodes(*names.values())
+            for node, full in names.items():
+                got = ros2("param", "get", full, "use_sim_time").stdout
+                assert ("True" in got) != node.publishes_clock, f"{full} use_sim_time: {got}"
+    except BaseException:
+        launch.kill()
+        raise
+    finally:
+        observer.executor.shutdown()
+        observer.node.destroy_node()
 
-
-@launch_testing.post_shutdown_test()
-class TestEveryNodeExitsCleanly(unittest.TestCase):
-    def test_exit_codes(self, proc_info):
-        launch_testing.asserts.assertExitCodes(proc_info)   # every node exits 0 on launch's SIGINT
+    code, seconds, out = launch.stop(timeout=20)
+    assert code == 0, f"ros2 launch exited {code} after Ctrl-C:\n{out[-4000:]}"
+    assert "Traceback" not in out, out[-6000:]
+    assert "escalating to 'SIGTERM'" not in out, out[-4000:]
+    assert out.count("process has finished cleanly") == len(NODES), out[-4000:]
+    assert seconds < 5.0, f"the launch took {seconds:.1f} s to stop"
+    # the profile's relative paths, in the launch's working directory
+    assert len(list((cwd / "runs" / "continual" / "datasets").glob("*.mcap"))) == TASKS
+    assert sorted(p.name for p in (cwd / "runs" / "continual" / "checkpoints").glob("task_*")) == ["task_00",
+                                                                                                   "task_01"]
