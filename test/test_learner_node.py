@@ -306,6 +306,44 @@ def test_a_killed_learner_resumes_from_its_last_checkpoint(rclpy_context, data_r
     assert procs[-1].returncode == 0 and "Traceback" not in log
 
 
+@pytest.mark.skipif(not (INSTALL / "cugro_ros" / "lib" / "cugro_ros" / "learner").exists(),
+                    reason="run scripts/setup.sh (colcon build) first")
+def test_ctrl_c_mid_learning_stops_within_two_seconds(rclpy_context, data_root, tmp_path):
+    """Ctrl-C as launch delivers it (the group's SIGINT, then launch's own to the node) while the worker
+    trains: the node and its worker are gone within 2 s (launch escalates at 5 s), exit 0, no traceback,
+    and the task stopped midway is neither announced nor written as finished."""
+    from node_process import NodeProcess
+
+    ckpt = tmp_path / "ckpt"
+    node = NodeProcess("learner", "-p", "config:=test", "-p", "config_overrides:=\"['behavior.epochs=400',"
+                       "'state.steps=5','critic.steps=5','log_every=5']\"", "-p", f"checkpoint_dir:={ckpt}",
+                       "-p", f"dataset_roots:=\"['{data_root}']\"", "-p", "progress_period_s:=0.1",
+                       cwd=tmp_path, log=tmp_path / "learner.log")
+    probe = Probe(rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(probe)
+    try:
+        worker = int(_diagnostic_values(probe, executor, 60)["worker_pid"] or 0)
+        probe.announce(data_root / "task1_big.mcap")
+        spin_until(executor, lambda: probe.progress and probe.progress[-1][1].get("phase") == "behavior"
+                   and probe.progress[-1][1].get("step", 0) > 0, "the behavior phase", 90)
+        start = time.monotonic()
+        node.interrupt_like_launch()
+        code = node.wait(10)
+        seconds = time.monotonic() - start
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        if node.alive():
+            node.kill()
+    out = node.output()
+    assert code == 0 and "Traceback" not in out, out[-3000:]
+    assert seconds < 2.0, f"the learner took {seconds:.2f} s to stop mid-learning"
+    assert worker and _gone(worker), "the worker outlived its node"
+    assert not (ckpt / "task_00").exists() and probe.checkpoints == []
+    print(f"learner stopped mid-learning in {seconds:.2f} s")
+
+
 def _diagnostic_values(probe: Node, executor, timeout: float = 10.0) -> dict[str, str]:
     from diagnostic_msgs.msg import DiagnosticArray
 

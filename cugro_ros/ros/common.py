@@ -8,6 +8,8 @@ interfaces are documented in docs/interfaces.md.
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
+import gc
 import json
 import os
 import signal
@@ -290,6 +292,7 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
             raise
         rclpy.logging.get_logger(name).debug(f"{type(exc).__name__} while the context shut down: {exc}")
     finally:
+        _stop_deadline.arm()
         # Ignored at the OS level before anything is torn down: a SIGINT arriving while the executor, the
         # node and the context are destroyed would otherwise run rclpy's C handler against guard conditions
         # being freed (a SIGINT burst segfaulted, exit -11, once in CI). rclpy's shutdown restores the handler
@@ -301,7 +304,50 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
             node.destroy_node()
         rclpy.try_shutdown()
         _ignore_sigint()
+        _stop_deadline.cancel()
+        exit_quickly()
     return exit_code(node) if exit_code is not None else 0
+
+
+class _StopDeadline:
+    """A stop that hangs is loud, not silent: `STOP_DEADLINE_S` after the stop began (the first SIGINT, or
+    spin's end on SIGTERM / shutdown) the process prints every thread's stack and exits 1.
+
+    faulthandler's watchdog is a C thread that needs neither the GIL nor the main thread, so it fires
+    whatever holds them. Launch escalates to SIGTERM 5 s after its SIGINT and then kills: this comes
+    first, and says where the node was. A node's stop takes well under a second
+    (benchmarks/bench_node_stop.py); the deadline is only for one that cannot finish.
+    """
+
+    def __init__(self):
+        self.armed = False
+
+    def arm(self) -> None:
+        if not self.armed:
+            try:   # the process's stderr (fd 2), also where sys.stderr is replaced (pytest's capture)
+                faulthandler.dump_traceback_later(STOP_DEADLINE_S, exit=True, file=sys.__stderr__)
+            except (AttributeError, ValueError, OSError):   # no usable fd 2: no deadline
+                return
+            self.armed = True
+
+    def cancel(self) -> None:
+        if self.armed:
+            faulthandler.cancel_dump_traceback_later()
+            self.armed = False
+
+
+STOP_DEADLINE_S = 4.0
+_stop_deadline = _StopDeadline()
+
+
+def exit_quickly() -> None:
+    """Spare the exiting process the interpreter's last garbage collection of everything imported.
+
+    Everything is closed by now; what is left is Python's finalisation, which with torch imported spends
+    about 0.45 s of a node's stop collecting module objects that die with the process anyway (0.13 s with
+    them frozen: benchmarks/bench_node_stop.py). atexit handlers and stream flushes still run.
+    """
+    gc.freeze()
 
 
 # The default context's handle once run_node's rclpy.init() has returned (None before): what the SIGINT
@@ -338,6 +384,7 @@ def _interrupt_once() -> None:
         nonlocal interrupted
         if not interrupted:
             interrupted = True
+            _stop_deadline.arm()
             # rclpy's own handler (chained ahead of this one) shuts the context down from a thread of its
             # own and wakes the executor, which then leaves spin (ExternalShutdownException, or an RCLError
             # run_node treats as shutdown). A KeyboardInterrupt raised here would land wherever Python

@@ -27,6 +27,7 @@ checkpoint: asking again for the same dataset resumes it.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import os
 import queue
@@ -357,8 +358,11 @@ class Worker:
     def __init__(self, log):
         env = dict(os.environ, CUGRO_WORKER_PARENT=str(os.getpid()), PYTHONUNBUFFERED="1")
         env.setdefault("OMP_NUM_THREADS", "1")   # the config's torch_threads sets torch's own pool
+        # A process group of its own: the terminal's Ctrl-C (to the node's whole group, under `ros2 run` and
+        # `ros2 launch`) is the node's to act on. Arriving while the worker still imports torch, it raised
+        # KeyboardInterrupt there, a traceback on a clean stop; the node stops the worker itself (stop()).
         self.proc = subprocess.Popen([sys.executable, "-m", "cugro_ros.runs.learn_job"], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True, bufsize=1, env=env)
+                                     stdout=subprocess.PIPE, text=True, bufsize=1, env=env, process_group=0)
         self.events: queue.Queue[dict[str, Any]] = queue.Queue()
         self.ready = False
         self.pid = self.proc.pid
@@ -385,7 +389,9 @@ class Worker:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
-    def stop(self, timeout_s: float = 10.0) -> None:
+    def stop(self, timeout_s: float = 2.5) -> None:
+        """Close the pipe and wait: the job stops at its next step (a phase checkpoint already written is
+        kept), the worker exits; killed after `timeout_s`, inside the node's stop deadline."""
         if not self.ready and self.alive:
             self.proc.terminate()     # still importing torch: nothing to lose
         try:
@@ -419,8 +425,8 @@ def _die_with_parent() -> bool:
 
 def main() -> int:
     """Serve learn jobs from stdin until EOF (the node closed the pipe or died)."""
-    # The node stops us by closing stdin (or cancelling the job). A Ctrl-C reaches the whole process
-    # group (the terminal under `ros2 launch` / `ros2 run`): it is the node's to act on, not ours.
+    # The node stops us by closing stdin (or cancelling the job). It starts us in a process group of our
+    # own, out of the terminal's Ctrl-C; one sent to us by hand is the node's to act on too.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if not _die_with_parent():
         return 0
@@ -458,6 +464,7 @@ def main() -> int:
     while True:
         msg = jobs.get()
         if msg is None:
+            gc.freeze()   # skip the final collection of torch's module objects: 0.45 s of the node's stop
             return 0
         job = msg.get("job")
 
