@@ -21,6 +21,10 @@ class ObservationError(ValueError):
         self.reason = reason
 
 
+class NonFiniteActionError(ArithmeticError):
+    """A decision came out NaN/inf (an input the networks overflow on): never returned as an action."""
+
+
 def check_model_input(values: np.ndarray, what: str = "observation") -> None:
     """Refuse NaN/inf and values beyond float32's range; raises ObservationError."""
     if not np.all(np.isfinite(values)):

@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 
 DEFAULT_HORIZON = 200
@@ -42,7 +41,28 @@ def _mujoco_warning(message: str) -> None:
         _log.warning("mujoco: %s", message)
 
 
-mujoco.set_mju_user_warning(_mujoco_warning)
+def _prepare_mujoco(env_id: str) -> None:
+    """Route MuJoCo's warnings to logging before the first MuJoCo env is built.
+
+    MuJoCo is imported here, not with this module: a task spec is read by every node, and only those
+    that build an env need MuJoCo's native modules (0.1 s of a node's start; the recorder, the learner
+    node and the policy never load them).
+    """
+    global _mujoco_prepared
+    if _mujoco_prepared:
+        return
+    try:
+        entry = str(gym.spec(env_id).entry_point)
+    except gym.error.Error:
+        return
+    if "mujoco" in entry:
+        import mujoco
+
+        mujoco.set_mju_user_warning(_mujoco_warning)
+        _mujoco_prepared = True
+
+
+_mujoco_prepared = False
 
 
 class TaskSpecError(ValueError):
@@ -388,6 +408,7 @@ def make_env(spec: TaskSpec, **kwargs: Any) -> gym.Env:
     if family.register is not None:
         family.register()
     params = dict(spec.params) if family.params_to_env else {}
+    _prepare_mujoco(spec.env_id)
     env = gym.make(spec.env_id, max_episode_steps=spec.horizon, **{**family.env_kwargs, **params, **kwargs})
     if spec.family == "walker_params":
         _apply_walker_params(env, spec.params)

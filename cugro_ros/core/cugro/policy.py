@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from cugro_ros.core.cugro.learner import CuGROLearner
-from cugro_ros.core.finite import check_model_input
+from cugro_ros.core.finite import NonFiniteActionError, check_model_input
 from cugro_ros.core.tasks import TaskSpec
 
 if TYPE_CHECKING:
@@ -29,10 +29,6 @@ if TYPE_CHECKING:
 
 class UnknownTaskError(ValueError):
     """The policy was asked to act on a task index it has not learned."""
-
-
-class NonFiniteActionError(ArithmeticError):
-    """A decision came out NaN/inf (an input the networks overflow on): never returned as an action."""
 
 
 class CuGROPolicy:

@@ -48,8 +48,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import SetBool
 
-from cugro_ros.core.cugro.policy import NonFiniteActionError
-from cugro_ros.core.finite import ObservationError
+from cugro_ros.core.finite import NonFiniteActionError, ObservationError
 from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.tasks import TaskSpec, TaskSpecError
 from cugro_ros.ros import common
@@ -143,21 +142,10 @@ class PolicyNode(Node):
         try:
             self._node_params = self._declare_parameters()
             check_params(self._params)
-            if "torch" not in sys.modules:
-                # One OpenMP thread unless told otherwise: without OMP_NUM_THREADS a decision took 15-45%
-                # longer on 2 cores (measured), even with torch.set_num_threads(1).
-                os.environ.setdefault("OMP_NUM_THREADS", str(max(1, self._params.torch_threads)))
-            import torch
-
-            if self._params.torch_threads > 0:
-                torch.set_num_threads(self._params.torch_threads)
-            self.served: Served | None = None
-            if self._params.checkpoint:
-                self.served = self._load_checked(self._params.checkpoint, "parameter")
         except Exception:
             self.destroy_node()
             raise
-        self._node_params.watch(check=self._check_request, apply=self._after_set_parameters)
+        self.served: Served | None = None
         self._last_announcement: String | None = None
         self._reporting_checkpoint = False
 
@@ -199,6 +187,17 @@ class PolicyNode(Node):
         self.create_service(SetBool, "~/hold", self._on_hold)
         common.wall_timer(self, POLL_PERIOD_S, self._on_poll)
         common.wall_timer(self, self._params.diagnostics_period_s, self._on_diagnostics)
+        # torch and the checkpoint last: importing torch is most of the node's start-up (1.3 s of 1.8 s here,
+        # benchmarks/bench_policy_startup.py), and with the endpoints made first DDS discovery runs beside it
+        # in the middleware's threads, so the first observation can come as soon as the checkpoint is in.
+        try:
+            self._start_torch()
+            if self._params.checkpoint:
+                self.served = self._load_checked(self._params.checkpoint, "parameter")
+        except Exception:
+            self.destroy_node()
+            raise
+        self._node_params.watch(check=self._check_request, apply=self._after_set_parameters)
         if self.served is not None:
             self._switched(self.served)
         self._update_head()
@@ -208,6 +207,16 @@ class PolicyNode(Node):
                                 else "no checkpoint yet, waiting for one on 'checkpoint'")
             + (f"; announcements accepted inside {[str(r) for r in roots]}" if roots
                else "; announcements refused (no checkpoint_roots)"))
+
+    def _start_torch(self) -> None:
+        if "torch" not in sys.modules:
+            # One OpenMP thread unless told otherwise: without OMP_NUM_THREADS a decision took 15-45%
+            # longer on 2 cores (measured), even with torch.set_num_threads(1).
+            os.environ.setdefault("OMP_NUM_THREADS", str(max(1, self._params.torch_threads)))
+        import torch
+
+        if self._params.torch_threads > 0:
+            torch.set_num_threads(self._params.torch_threads)
 
     # ---------------------------------------------------------------------------------------
     # Parameters
