@@ -114,11 +114,33 @@ def test_shape_mismatch_is_refused(trained, tmp_path):
         CuGROLearner.from_checkpoint(path2)
 
 
+class Payload:
+    """A pickled object: what a hostile weight file carries instead of tensors."""
+
+
+def _one_line_refusal(path, file) -> str:
+    with pytest.raises(CheckpointError) as err:
+        CuGROLearner.from_checkpoint(path)
+    text = str(err.value)
+    assert len(text.splitlines()) == 1 and str(file) in text and "cannot be loaded safely" in text, text
+    assert "weights_only" not in text and "False" not in text, text   # never PyTorch's advice to unpickle
+    return text
+
+
 def test_pickled_objects_are_refused(trained, tmp_path):
     path = _copy(trained, tmp_path)
-    torch.save({"w": torch.zeros(1), "evil": object()}, path / "critic.pt")
-    with pytest.raises(CheckpointError, match="cannot be loaded safely"):
-        CuGROLearner.from_checkpoint(path)
+    torch.save({"w": torch.zeros(1), "evil": Payload()}, path / "critic.pt")
+    text = _one_line_refusal(path, path / "critic.pt")
+    assert "pickled Python object" in text and "Payload" in text, text
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage"])
+def test_damaged_weight_file_is_refused_in_one_line(trained, tmp_path, damage):
+    path = _copy(trained, tmp_path)
+    data = (path / "behavior.pt").read_bytes()
+    (path / "behavior.pt").write_bytes(data[:len(data) // 2] if damage == "truncated" else b"\x00garbage" * 50)
+    text = _one_line_refusal(path, path / "behavior.pt")
+    assert "not a complete PyTorch file" in text or "truncated" in text or "damaged" in text, text
 
 
 def test_a_failed_write_leaves_the_old_checkpoint(trained, tmp_path, monkeypatch):

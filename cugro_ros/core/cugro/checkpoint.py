@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import uuid
 from pathlib import Path
@@ -119,7 +120,7 @@ def read_weights(path: str | os.PathLike, manifest: dict[str, Any], name: str) -
     try:
         state_dict = torch.load(file, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for corrupt/unsafe files
-        raise CheckpointError(f"checkpoint {file}: cannot be loaded safely: {exc}") from exc
+        raise CheckpointError(f"checkpoint {file}: cannot be loaded safely: {_load_refusal(exc)}") from None
     if not isinstance(state_dict, dict) or not all(isinstance(v, torch.Tensor) for v in state_dict.values()):
         raise CheckpointError(f"checkpoint {file}: is not a plain state_dict of tensors")
     expected = entry.get("shapes", {})
@@ -127,6 +128,26 @@ def read_weights(path: str | os.PathLike, manifest: dict[str, Any], name: str) -
         raise CheckpointError(f"checkpoint {file}: tensor shapes do not match {path / MANIFEST}: "
                               f"{_shape_diff(expected, shapes_of(state_dict))}")
     return state_dict
+
+
+# What torch.load(weights_only=True) refused, in one line. PyTorch's own message runs to a dozen lines and
+# advises "Re-running torch.load with weights_only set to False will likely succeed": for a file that
+# holds a pickled object that is the advice to run it, so it is never passed on.
+_UNSUPPORTED_GLOBAL = re.compile(r"Unsupported global: GLOBAL ([\w.]+)")
+
+
+def _load_refusal(exc: Exception) -> str:
+    text = str(exc)
+    found = _UNSUPPORTED_GLOBAL.search(text)
+    if found:
+        return (f"it holds a pickled Python object ({found.group(1)}), not only tensors; "
+                "a checkpoint's weight files are plain state_dicts")
+    if "Weights only load failed" in text:
+        return "it holds pickled data other than tensors; a checkpoint's weight files are plain state_dicts"
+    if "zip archive" in text or "central directory" in text or isinstance(exc, EOFError):
+        return "not a complete PyTorch file (truncated or damaged)"
+    first = next((line.strip() for line in text.splitlines() if line.strip()), type(exc).__name__)
+    return first[:200]
 
 
 def read_arrays(path: str | os.PathLike, manifest: dict[str, Any]) -> dict[str, np.ndarray] | None:
