@@ -72,6 +72,97 @@ def test_cut_inside_a_chunk(tmp_path: Path):
     assert report.transitions == 400 - 1  # chunks 1-4 of the 5 that were on disk
 
 
+def finished_file(path: Path, n: int, chunk: int) -> bytes:
+    """A finished file of n transitions in chunks of `chunk` messages; returns its bytes. Its cugro_dataset
+    record (n transitions, seq 0..n-1) is written before its last chunk, so a cut there leaves it whole."""
+    w = DatasetWriter(path, SPEC, chunk_transitions=chunk)
+    w.write_task()
+    w.write_rows(cdr.encode_transitions(cdr.transition_cdr(LAYOUT), vectors(n)), np.arange(n))
+    w.set_returns(3.0, 1.0)
+    w.finish()
+    return path.read_bytes()
+
+
+def chunk_spans(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) byte offsets of the chunk records of an MCAP file, in file order."""
+    import io
+
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    f = io.BytesIO(data)
+    spans, at = [], 0
+    for record in StreamReader(f, emit_chunks=True).records:
+        if isinstance(record, Chunk):
+            spans.append((at, f.tell()))
+        at = f.tell()
+    return spans
+
+
+def test_cut_inside_the_only_chunk_is_refused(tmp_path: Path, capsys):
+    src = tmp_path / "one.mcap"
+    data = finished_file(src, 400, 1000)
+    (start, end), = chunk_spans(data)
+    assert data.find(b"cugro_dataset") < start   # the record saying 400 transitions survives the cut
+    cut = data[:(start + end) // 2]
+    src.write_bytes(cut)
+    with pytest.raises(DatasetError, match=r"one\.mcap: nothing to recover.*no complete transition"):
+        recover_file(src)
+    assert cugro(["dataset", "recover", str(src)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(src) in err and "nothing to recover" in err, err
+    assert cugro(["dataset", "recover", "--in-place", str(src)]) == 1
+    assert src.read_bytes() == cut   # the source is left as it was
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.mcap"]   # no output, no partial file
+
+
+@pytest.mark.parametrize("keep", [0, 1], ids=["after_header", "after_task_record"])
+def test_cut_before_the_first_chunk_is_refused(tmp_path: Path, capsys, keep: int):
+    data = finished_file(tmp_path / "f.mcap", 400, 100)
+    header_end = 8 + 9 + int.from_bytes(data[9:17], "little")   # magic, then the header record
+    (tmp_path / "k.mcap").write_bytes(data[:[header_end, chunk_spans(data)[0][0]][keep]])
+    assert cugro(["dataset", "recover", str(tmp_path / "k.mcap")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(tmp_path / "k.mcap") in err and "nothing to recover" in err, err
+    assert not (tmp_path / "k.recovered.mcap").exists() and not list(tmp_path.glob(".*partial*"))
+
+
+def test_no_complete_transition_is_refused(tmp_path: Path):
+    """A killed recorder whose only closed chunk holds the task message: nothing to learn from, refused."""
+    w = DatasetWriter(tmp_path / "k.mcap", SPEC, chunk_transitions=100, source="recorder")
+    w.write_task()
+    w.flush()                                                  # flush_period_s closed the chunk
+    rows = cdr.encode_transitions(cdr.transition_cdr(LAYOUT), vectors(50))
+    w.write_raw([r.tobytes() for r in rows], list(range(50)))  # the open chunk, lost
+    w.abandon()
+    with pytest.raises(DatasetError, match=r"k\.mcap: nothing to recover.*no complete transition"):
+        recover_file(tmp_path / "k.mcap")
+    assert not (tmp_path / "k.recovered.mcap").exists()
+
+
+@pytest.mark.parametrize("cut_chunk", [1, 4], ids=["second_chunk", "last_chunk"])
+def test_cut_inside_a_later_chunk_describes_what_is_kept(tmp_path: Path, capsys, cut_chunk: int):
+    src = tmp_path / "many.mcap"
+    data = finished_file(src, 400, 100)    # 5 chunks: task + 99, 100, 100, 100, 1 transitions
+    spans = chunk_spans(data)
+    assert len(spans) == 5
+    start, end = spans[cut_chunk]
+    src.write_bytes(data[:start + (end - start) // 2])
+    kept = 100 * cut_chunk - 1
+    report = recover_file(src)
+    assert report.transitions == kept and report.chunks == cut_chunk
+    record = dataset_info(report.output)["metadata"]["cugro_dataset"]
+    assert (record["transitions"], record["first_seq"], record["last_seq"]) == (kept, 0, kept - 1)
+    assert record["recovered"] is True and record["seq_gaps"] == 0
+    ds = read_dataset(report.output)
+    assert len(ds) == kept and ds.metadata["per_file"][0]["seq_range"] == [0, kept - 1]
+    assert ds.metadata["per_file"][0]["recovered"] is True
+    assert cugro(["dataset", "info", "--check", report.output]) == 0
+    out = capsys.readouterr().out
+    assert f"transitions   {kept} " in out and f"seq           0..{kept - 1} " in out and "(recovered)" in out
+    assert f"read {kept} transitions: ok" in out
+
+
 def test_damaged_chunk_stops_the_recovery(tmp_path: Path):
     killed_file(tmp_path / "k.mcap", 500, 100, compression="none")
     data = bytearray((tmp_path / "k.mcap").read_bytes())

@@ -18,7 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     info.add_argument("--json", action="store_true", help="print one JSON object per file")
     info.add_argument("--check", action="store_true", help="also read every transition (full validation)")
     rec = sub.add_parser("recover", help="write a finished copy of a file whose writer was killed "
-                                         "(every complete chunk is kept)")
+                                         "(every complete chunk is kept; exit 1, nothing written, when no "
+                                         "complete transition survives)")
     rec.add_argument("file", metavar="FILE")
     rec.add_argument("-o", "--output", help="output file (default: FILE with .recovered.mcap)")
     rec.add_argument("--in-place", action="store_true", help="replace FILE with the recovered file")

@@ -7,6 +7,12 @@ writes a finished file with the same channels, QoS/type-hash metadata and metada
 
 What is lost is bounded by what the writer held in memory: the open chunk, i.e. at most
 `chunk_transitions` transitions (the recorder also closes a chunk every `flush_period_s`).
+
+The records of the copy describe what it holds: its `cugro_dataset` record is written anew from
+the transitions kept (the source's one, which a finished file writes before its last chunk, is
+never copied). A dataset file of which no complete transition survives (its first chunk, which
+also defines the channels, is cut; or it ends after its header or `cugro_task` record) is not
+recovered: `recover_file` raises `DatasetError` naming the file and writes nothing.
 """
 
 from __future__ import annotations
@@ -148,11 +154,24 @@ def recover_file(source: str | os.PathLike, output: str | os.PathLike | None = N
                 spec = TaskSpec.from_json(decode_string(first.data)) if first else None
         except (TaskSpecError, CdrError):
             spec = None
+    if spec is None and (TASK_METADATA in meta or DATASET_METADATA in meta):
+        # A dataset file whose channels or task spec did not survive: a copy would hold no transition
+        # under records that describe the ones lost.
+        if (task_ch is None or tr_ch is None) and state["finished"]:
+            why = "it has no task and transition channels"
+        elif task_ch is None or tr_ch is None:
+            why = "no complete transition (the first chunk, which defines the task and transition channels, is lost)"
+        else:
+            why = "its task spec is missing or invalid"
+        raise DatasetError(_nothing_to_recover(source, why, state))
+    if spec is None and not state["finished"] and not messages:
+        raise DatasetError(_nothing_to_recover(source, "no complete chunk holds a message", state))
     try:
         if spec is not None:
             counts = _write_dataset_copy(tmp, spec, task_ch, tr_ch, messages, meta, state, source, chunk_transitions)
         else:
-            counts = _write_generic_copy(tmp, schemas, channels, metadata, messages, state, chunk_transitions)
+            counts = _write_generic_copy(tmp, schemas, channels, metadata, messages, state, source,
+                                         chunk_transitions)
         os.replace(tmp, output)
     finally:
         if tmp.exists():
@@ -163,6 +182,19 @@ def recover_file(source: str | os.PathLike, output: str | os.PathLike | None = N
         bytes_total=source.stat().st_size if source.exists() else 0, stopped_because=state["stopped"],
         details={"dataset": spec is not None, "rejected": counts.get("rejected", 0)},
     )
+
+
+def _nothing_to_recover(source: Path, why: str, state: dict[str, Any]) -> str:
+    """The one-line reason a recovery is refused (nothing is written)."""
+    stopped = " ".join(str(state["stopped"]).split())
+    return f"{source}: nothing to recover, no file written: {why}" + (f"; {stopped}" if stopped else "")
+
+
+def _recovery_record(source: Path, state: dict[str, Any]) -> dict[str, str]:
+    recovery = {"recovered_from": str(source), "source_was_finished": state["finished"],
+                "chunks_recovered": state["chunks"], "bytes_recovered": state["good_offset"],
+                "stopped_because": state["stopped"]}
+    return {k: str(v) for k, v in recovery.items()}
 
 
 def _qos_and_extra(channel: Channel) -> tuple[list[dict[str, Any]] | None, str | None, dict[str, str]]:
@@ -206,13 +238,24 @@ def _write_dataset_copy(tmp: Path, spec: TaskSpec, task_ch: Channel, tr_ch: Chan
                 flush()
                 writer.write_task(m.data, m.log_time)
         flush()
+        if writer.count == 0:
+            why = "it holds no transitions" if state["finished"] else \
+                "no complete transition (no complete chunk holds one)"
+            if writer.rejected:
+                why += f" ({writer.rejected} malformed ones rejected: {writer.last_error})"
+            raise DatasetError(_nothing_to_recover(source, why, state))
+        # Only the returns come from the source's cugro_dataset record (a finished file writes it before
+        # its last chunk, so it may count transitions that are lost); the counts, seq range and episodes
+        # of the new record are those of the transitions kept.
         old = meta.get(DATASET_METADATA, {})
-        returns = {k: float(old[k]) for k in ("behavior_return", "random_return") if k in old}
+        returns = {}
+        for key in ("behavior_return", "random_return"):
+            try:
+                returns[key] = float(old[key])
+            except (KeyError, ValueError):
+                pass
         writer.set_returns(returns.get("behavior_return"), returns.get("random_return"))
-        recovery = {"recovered_from": str(source), "source_was_finished": state["finished"],
-                    "chunks_recovered": state["chunks"], "bytes_recovered": state["good_offset"],
-                    "stopped_because": state["stopped"]}
-        writer.mcap.add_metadata(RECOVERY_METADATA, {k: str(v) for k, v in recovery.items()})
+        writer.mcap.add_metadata(RECOVERY_METADATA, _recovery_record(source, state))
         info = writer.finish({"recovered": True})
     except BaseException:
         writer.abandon()
@@ -222,9 +265,9 @@ def _write_dataset_copy(tmp: Path, spec: TaskSpec, task_ch: Channel, tr_ch: Chan
 
 
 def _write_generic_copy(tmp: Path, schemas: dict[int, Schema], channels: dict[int, Channel],
-                        metadata: list[Metadata], messages: list[Message], state: dict[str, Any],
+                        metadata: list[Metadata], messages: list[Message], state: dict[str, Any], source: Path,
                         chunk_transitions: int) -> dict[str, int]:
-    """Any other MCAP file: the same schemas, channels, metadata and messages."""
+    """Any other MCAP file: the same schemas, channels, metadata and messages, plus a `cugro_recovery` record."""
     w = McapWriter(tmp, compression=state["compression"] or "zstd", chunk_messages=chunk_transitions, overwrite=True)
     try:
         schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in schemas.items()}
@@ -234,7 +277,9 @@ def _write_generic_copy(tmp: Path, schemas: dict[int, Schema], channels: dict[in
                 channel_ids[cid] = w.register_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0),
                                                       c.metadata)
         for m in metadata:
-            w.add_metadata(m.name, m.metadata)
+            if m.name != RECOVERY_METADATA:
+                w.add_metadata(m.name, m.metadata)
+        w.add_metadata(RECOVERY_METADATA, _recovery_record(source, state))
         kept = 0
         for m in messages:
             if m.channel_id in channel_ids:
