@@ -52,8 +52,16 @@
        requirements.txt. minari has no rosdep key; h5py has python3-h5py. -->
 
   <test_depend>python3-pytest</test_depend>
-  <!-- test/test_launch_file.py runs the launch file under launch_testing; skipped where it is missing -->
-  <test_depend>launch_testing</test_depend>
+  <!-- The tests drive the nodes with the standard command-line tools (test/ros_tools.py): ros2 launch,
+       ros2 run, ros2 topic, ros2 param, ros2 service, ros2 node, ros2 pkg; skipped where they are missing -->
+  <test_depend>ros2cli</test_depend>
+  <test_depend>ros2launch</test_depend>
+  <test_depend>ros2node</test_depend>
+  <test_depend>ros2param</test_depend>
+  <test_depend>ros2pkg</test_depend>
+  <test_depend>ros2run</test_depend>
+  <test_depend>ros2service</test_depend>
+  <test_depend>ros2topic</test_depend>
   <!-- The other test and lint tools come from pip, pinned in requirements-dev.txt; rosdistro has no
        key for them: rosbags and mcap_ros2 (mcap-ros2-support, imported by test/test_mcap_dataset.py),
        ruff (test/test_lint.py), import-linter (test/test_layers.py). colcon-common-extensions, also

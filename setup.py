@@ -23,11 +23,11 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            "simulator = cugro_ros.ros.nodes.simulator:main",
-            "collector = cugro_ros.ros.nodes.collector:main",
-            "recorder = cugro_ros.ros.nodes.recorder:main",
-            "learner = cugro_ros.ros.nodes.learner:main",
-            "policy = cugro_ros.ros.nodes.policy:main",
+            "simulator = cugro_ros.ros.executables:simulator",
+            "collector = cugro_ros.ros.executables:collector",
+            "recorder = cugro_ros.ros.executables:recorder",
+            "learner = cugro_ros.ros.executables:learner",
+            "policy = cugro_ros.ros.executables:policy",
             "cugro = cugro_ros.cli:main",
         ],
     },

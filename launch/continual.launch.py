@@ -22,6 +22,10 @@ announces each task's file on the collector's report, the last one included, so 
 learned under launch too. Paths in the profile are relative to the working directory of the launch;
 announced paths are absolute. test/test_outside_clients.py starts these nodes as launch does.
 
+A node that exits with a non-zero code (a refused parameter, a failed start-up) stops the whole launch
+with its name and code as the reason, and `ros2 launch` exits 1: a pipeline missing a node would
+otherwise run on and never learn.
+
 `namespace` moves every node, and /clock and /diagnostics, under it (as `cugro pipeline --namespace`),
 so two pipelines share a ROS domain without crosstalk; the nodes then read a copy of the parameter file
 with its sections under the namespace (a section matches a node's full name), written to a temp file.
@@ -34,7 +38,9 @@ import tempfile
 
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction
+from launch.events import Shutdown
+from launch.events.process import ProcessExited
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -70,11 +76,26 @@ def _nodes(context, *args, **kwargs):
     if namespace:
         params = _namespaced_params_file(params, namespace)
     sim_time = LaunchConfiguration("use_sim_time").perform(context).lower() in ("true", "1", "yes")
-    common = {"package": PACKAGE, "output": "screen", "emulate_tty": True}
+    common = {"package": PACKAGE, "output": "screen", "emulate_tty": True, "on_exit": _stop_on_failure}
     return [Node(executable=n.executable, name=n.name, namespace=node_namespace(n, namespace) or None,
                  remappings=remappings(n, namespace),
                  parameters=[params] + ([{"use_sim_time": True}] if sim_time and not n.publishes_clock else []),
                  **common) for n in NODES]
+
+
+def _stop_on_failure(event: ProcessExited, context):
+    """A node that failed takes the launch down with it, saying which; a clean exit (0) changes nothing."""
+    if event.returncode == 0:
+        return None
+    reason = (f"{event.action.name} exited with code {event.returncode}; the pipeline cannot go on without it "
+              "(its output above says why)")
+    return [LogInfo(msg=f"stopping the launch: {reason}"), EmitEvent(event=Shutdown(reason=reason)),
+            OpaqueFunction(function=_fail_launch)]
+
+
+def _fail_launch(context, *args, **kwargs):
+    """`ros2 launch` exits 1, not 0, once a node has failed."""
+    raise RuntimeError("a node of the pipeline failed (see 'stopping the launch' above)")
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -20,7 +20,8 @@ import pytest
 from helpers import subprocess_env
 
 ROS2 = shutil.which("ros2")
-_NEEDED = ("ros2cli", "ros2run", "ros2topic", "ros2param", "ros2service", "ros2launch", "launch_ros")
+_NEEDED = ("ros2cli", "ros2pkg", "ros2run", "ros2node", "ros2topic", "ros2param", "ros2service", "ros2launch",
+           "launch_ros")   # package.xml's <test_depend>s (test/test_package_xml.py TEST_TOOLS)
 _missing = [name for name in _NEEDED if importlib.util.find_spec(name) is None]
 TOOLS_MISSING = (None if ROS2 and not _missing else
                  "the ROS 2 command-line tools are not installed (no apt ROS 2 and no ../shared/ros-tools kit; "

@@ -102,3 +102,27 @@ def test_launch_records_learns_serves_every_task_and_stops_on_ctrl_c(tmp_path, r
     assert len(list((cwd / "runs" / "continual" / "datasets").glob("*.mcap"))) == TASKS
     assert sorted(p.name for p in (cwd / "runs" / "continual" / "checkpoints").glob("task_*")) == ["task_00",
                                                                                                    "task_01"]
+
+
+def test_a_node_that_fails_at_start_up_stops_the_launch_loudly(tmp_path):
+    """One node refuses its parameter file at start-up: the launch stops at once, saying which node and why,
+    every other node (interrupted wherever its start-up was) exits 0 without a traceback, and `ros2 launch`
+    exits 1, instead of a pipeline that runs on without its simulator and never learns."""
+    import pathlib
+
+    import yaml
+
+    profile = yaml.safe_load((pathlib.Path(__file__).resolve().parents[1] / "config" / "pipeline_test.yaml")
+                             .read_text())
+    profile["simulator"]["ros__parameters"]["horizon"] = -1
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(profile))
+    launch = Command(f"ros2 launch cugro_ros continual.launch.py params_file:={bad}", cwd=tmp_path,
+                     log=tmp_path / "launch.log")
+    code = launch.wait(60)
+    out = launch.output()
+    assert code == 1, f"ros2 launch exited {code}:\n{out[-4000:]}"
+    assert "stopping the launch: simulator-" in out and "exited with code 1" in out, out[-4000:]
+    assert "simulator: invalid configuration:" in out and "horizon" in out, out[-4000:]
+    assert "Traceback" not in out, out[-6000:]
+    assert out.count("process has finished cleanly") == len(NODES) - 1, out[-4000:]

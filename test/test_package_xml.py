@@ -48,7 +48,13 @@ ROSDEP_KEYS: dict[str, str] = {
 # Imported only by the tests -> its rosdep key (declared as <test_depend>).
 TEST_ROSDEP_KEYS: dict[str, str] = {
     "pytest": "python3-pytest",
-    "launch_testing": "launch_testing",   # a ROS package of ros2/launch (jazzy distribution.yaml); apt path only
+}
+# ROS packages whose command-line tools the tests run (`ros2 launch`, `ros2 run`, `ros2 topic`, ...;
+# test/ros_tools.py): declared as <test_depend>, though no test imports them. Key -> the command.
+TEST_TOOLS: dict[str, str] = {
+    "ros2cli": "ros2", "ros2pkg": "ros2 pkg", "ros2run": "ros2 run", "ros2node": "ros2 node",
+    "ros2topic": "ros2 topic", "ros2param": "ros2 param", "ros2service": "ros2 service",
+    "ros2launch": "ros2 launch",
 }
 # Imported, but rosdistro has no rosdep key: module -> the pip distribution pinned for it.
 PIP_ONLY: dict[str, str] = {
@@ -180,7 +186,8 @@ def dependency_problems(root: Path, *, source_dirs: tuple[str, ...] = SOURCE_DIR
                         test_keys: dict[str, str] = TEST_ROSDEP_KEYS, pip_only: dict[str, str] = PIP_ONLY,
                         test_pip_only: dict[str, str] = TEST_PIP_ONLY,
                         optional: dict[str, str] = OPTIONAL,
-                        allowed_unused: dict[str, str] = ALLOWED_UNUSED) -> list[str]:
+                        allowed_unused: dict[str, str] = ALLOWED_UNUSED,
+                        test_tools: dict[str, str] = TEST_TOOLS) -> list[str]:
     """What package.xml under root gets wrong about the imports of the package tree under root."""
     declared = declared_keys(root / "package.xml")
     runtime = imported_modules(root, source_dirs)
@@ -203,8 +210,11 @@ def dependency_problems(root: Path, *, source_dirs: tuple[str, ...] = SOURCE_DIR
         test_problems, test_needed = _check(tests, test_keys, {**pip_only, **test_pip_only}, declared, TEST_TAGS,
                                             "TEST_ROSDEP_KEYS")
         problems += test_problems
-        for key in sorted(declared.get("test_depend", set()) - test_needed):
+        for key in sorted(declared.get("test_depend", set()) - test_needed - set(test_tools)):
             problems.append(f"<test_depend>{key}</test_depend> in package.xml: no test imports a module that needs it")
+        for key, command in sorted(test_tools.items()):
+            if not any(key in declared.get(tag, set()) for tag in TEST_TAGS):
+                problems.append(f"{key}: the tests run `{command}`: declare <test_depend>{key}</test_depend>")
     return problems
 
 
@@ -295,7 +305,7 @@ def clean_tree(tmp_path):
 
 
 def _problems(root, **kw):
-    kw = {"keys": SMALL_KEYS, "pip_only": {}, "test_pip_only": {}, "optional": {}, **kw}
+    kw = {"keys": SMALL_KEYS, "pip_only": {}, "test_pip_only": {}, "optional": {}, "test_tools": {}, **kw}
     return dependency_problems(root, **kw)
 
 
@@ -347,3 +357,8 @@ def test_checker_names_an_unlisted_optional_import(clean_tree):
     (clean_tree / "cugro_ros" / "e.py").write_text("import frobnicate\n")
     problems = _problems(clean_tree, optional={"frobnicate": "an optional extra"})
     assert len(problems) == 1 and problems[0].startswith("frobnicate: imported by cugro_ros/e.py, but"), problems
+
+
+def test_checker_names_a_command_line_tool_the_tests_run_but_package_xml_lacks(clean_tree):
+    problems = _problems(clean_tree, test_tools={"ros2run": "ros2 run"})
+    assert problems == ["ros2run: the tests run `ros2 run`: declare <test_depend>ros2run</test_depend>"], problems

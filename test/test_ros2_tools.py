@@ -97,6 +97,20 @@ def test_ros2_pkg_and_run_start_every_executable_and_ctrl_c_stops_it(tmp_path):
         stop_cleanly(cmd)
 
 
+@pytest.mark.parametrize("exe", ["policy", "learner"])
+def test_ctrl_c_at_any_moment_of_start_up_is_a_clean_stop(tmp_path, run_dir, exe):
+    """Ctrl-C while the node still imports (rclpy, torch), initialises rclpy, builds itself or loads its
+    checkpoint: exit 0, no traceback (it was a KeyboardInterrupt traceback, exit -2, or, inside MuJoCo's
+    pybind11 init, `ImportError: initialization failed`). From 0.6 s: before that, `ros2 run` itself and
+    setuptools' generated entry script are still importing (a window of about 0.4 s this does not cover)."""
+    args = f" --ros-args -p checkpoint:={run_dir}" if exe == "policy" else ""
+    for delay in (0.6, 1.0, 1.6, 2.4):
+        cmd = Command(f"ros2 run cugro_ros {exe}{args}", cwd=tmp_path, log=tmp_path / f"{exe}_{delay}.log")
+        time.sleep(delay)
+        code, _, out = cmd.stop(timeout=15)
+        assert code == 0 and "Traceback" not in out and "Error" not in out, f"Ctrl-C after {delay} s: {code}\n{out}"
+
+
 def test_policy_through_ros2_topic_pub_echo_param_and_service(tmp_path, run_dir):
     spec = reference_tasks("halfcheetah_vel", 2, horizon=20)[1]
     policy = Command(f"ros2 run cugro_ros policy --ros-args -p checkpoint:={run_dir}", cwd=tmp_path,

@@ -266,14 +266,17 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
     _interrupt_raised[0] = False
     _rclpy_handles_sigint[0] = False
     _interrupt_once()
-    rclpy.init(args=args, **(init_kwargs or {}))
-    _context_handle[0] = get_default_context().handle
-    _rclpy_handles_sigint[0] = get_current_signal_handlers_options() in (SignalHandlerOptions.ALL,
-                                                                         SignalHandlerOptions.SIGINT)
     node = None
     try:
-        node = make_node()
+        rclpy.init(args=args, **(init_kwargs or {}))
+        _context_handle[0] = get_default_context().handle
+        _rclpy_handles_sigint[0] = get_current_signal_handlers_options() in (SignalHandlerOptions.ALL,
+                                                                             SignalHandlerOptions.SIGINT)
+        # The executor before the node: building a node can take seconds (the policy imports torch and loads
+        # its checkpoint), and an executor made after a Ctrl-C in that time fails half-built on the shut-down
+        # context, which rclpy's Executor.__del__ then reported as a traceback ("Exception ignored").
         executor = make_executor()
+        node = make_node()
         executor.add_node(node)
         if keep_spinning is None:
             executor.spin()
