@@ -78,8 +78,9 @@ class NodeProcess:
 
 def launch_file_nodes(launch_file: pathlib.Path, **arguments: str) -> list[dict]:
     """The keyword arguments of every `launch_ros.actions.Node` the launch file starts, with `arguments`
-    as its launch arguments (`ros2 launch ... profile:=test`). launch and launch_ros cannot be installed
-    here, so their few names the file uses are stood in for: the file itself runs, unchanged."""
+    as its launch arguments (`ros2 launch ... profile:=test`). The few names of launch and launch_ros the
+    file uses are stood in for, so that these tests run where launch is not installed too: the file itself
+    runs, unchanged (test/test_launch_file.py runs it under the real `ros2 launch`)."""
     import importlib.util
     import types
 
@@ -106,12 +107,18 @@ def launch_file_nodes(launch_file: pathlib.Path, **arguments: str) -> list[dict]
         def __init__(self, entities):
             self.entities = entities
 
-    fakes = {"launch": types.ModuleType("launch"), "launch.actions": types.ModuleType("launch.actions"),
-             "launch.substitutions": types.ModuleType("launch.substitutions"),
-             "launch_ros": types.ModuleType("launch_ros"), "launch_ros.actions": types.ModuleType("launch_ros.actions")}
+    class Unused:   # actions and events only a node's exit creates (on_exit): never built here
+        def __init__(self, *args, **kwargs):
+            raise AssertionError("a stand-in for an action launch runs on a node's exit was built")
+
+    fakes = {name: types.ModuleType(name) for name in ("launch", "launch.actions", "launch.substitutions",
+                                                       "launch.events", "launch.events.process", "launch_ros",
+                                                       "launch_ros.actions")}
     fakes["launch"].LaunchDescription = LaunchDescription
     fakes["launch.actions"].DeclareLaunchArgument = DeclareLaunchArgument
     fakes["launch.actions"].OpaqueFunction = OpaqueFunction
+    fakes["launch.actions"].EmitEvent = fakes["launch.actions"].LogInfo = Unused
+    fakes["launch.events"].Shutdown = fakes["launch.events.process"].ProcessExited = Unused
     fakes["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
     fakes["launch_ros.actions"].Node = Node
     saved = {name: sys.modules.get(name) for name in fakes}

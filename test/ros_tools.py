@@ -15,6 +15,8 @@ import shutil
 import signal
 import subprocess
 import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from helpers import subprocess_env
@@ -57,6 +59,14 @@ def wait_for_nodes(*names: str, timeout: float = 20.0) -> None:
         if time.monotonic() > deadline:
             raise AssertionError(f"`ros2 node list` does not show {missing} after {timeout} s: {sorted(listed)}")
         time.sleep(0.3)
+
+
+def concurrently(*steps: Callable[[], object]) -> None:
+    """Run independent command sequences side by side, as users at several terminals would: each `ros2`
+    call mostly waits (discovery, a service answer), 1.5-4 s apiece here. The first failure is raised."""
+    with ThreadPoolExecutor(len(steps)) as pool:
+        for future in [pool.submit(step) for step in steps]:
+            future.result()
 
 
 def shell(command: str, timeout: float = 30.0, cwd: pathlib.Path | None = None) -> subprocess.CompletedProcess:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from rclpy.executors import SingleThreadedExecutor
@@ -82,9 +83,11 @@ def test_launch_records_learns_serves_every_task_and_stops_on_ctrl_c(tmp_path, r
             names = {node: f"{namespace}{'/' + node.namespace if node.namespace else ''}/{node.name}"
                      for node in NODES}
             wait_for_nodes(*names.values())
+            with ThreadPoolExecutor(len(names)) as pool:   # six users at six terminals: the calls mostly wait
+                got = dict(zip(names, pool.map(lambda full: ros2("param", "get", full, "use_sim_time").stdout,
+                                               names.values()), strict=True))
             for node, full in names.items():
-                got = ros2("param", "get", full, "use_sim_time").stdout
-                assert ("True" in got) != node.publishes_clock, f"{full} use_sim_time: {got}"
+                assert ("True" in got[node]) != node.publishes_clock, f"{full} use_sim_time: {got[node]}"
     except BaseException:
         launch.kill()
         raise

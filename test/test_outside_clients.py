@@ -1,7 +1,7 @@
-"""The nodes driven from outside, as other people's code and the standard ROS 2 tools drive them: clients
-with rclpy's default QoS, installed executables started by hand in any order and restarted, the
-shipped pipeline profile with its relative paths in one working directory (what `ros2 launch` does),
-Ctrl-C as launch delivers it (two SIGINTs), hostile numbers."""
+"""The nodes driven from outside, as other people's code drives them: clients with rclpy's default QoS,
+installed executables started by hand in any order and restarted, Ctrl-C as launch delivers it (two
+SIGINTs), hostile numbers. The launch file itself, with the shipped profile's relative paths in one
+working directory, runs under the real `ros2 launch` in test/test_launch_file.py."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
-from node_process import ROOT, NodeProcess, launch_file_nodes, ros_args_of_launch_node
+from node_process import ROOT, NodeProcess
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -22,7 +22,6 @@ from std_msgs.msg import Float64MultiArray, String
 from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.rollouts import scripted_dataset
 from cugro_ros.core.tasks import reference_tasks
-from cugro_ros.runs.topology import NODES
 from cugro_ros.runs.trainer import ContinualTrainer
 
 TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
@@ -235,54 +234,6 @@ def test_the_policy_reports_an_observation_that_waits_and_answers_it_when_a_chec
         announcer.destroy_node()
     policy.stop_and_check_clean()
     sim.stop_and_check_clean()
-
-
-def _launch_like(cwd: Path, params: Path) -> dict[str, NodeProcess]:
-    """What launch/continual.launch.py starts (the file itself, run with stand-ins for launch), each node
-    with the profile's parameter file, in one cwd."""
-    nodes = launch_file_nodes(ROOT / "launch" / "continual.launch.py", params_file=str(params))
-    assert [n["executable"] for n in nodes] == [n.executable for n in NODES]
-    out = {}
-    for n in nodes:
-        key = f"{n.get('namespace') or ''}_{n['name']}".lstrip("_")
-        out[key] = NodeProcess(n["executable"], *ros_args_of_launch_node(n), cwd=cwd, log=cwd / f"{key}.log")
-    return out
-
-
-def test_the_launch_files_nodes_learn_every_task_from_the_profiles_relative_paths(rclpy_context, processes, tmp_path):
-    params = ROOT / "config" / "pipeline_test.yaml"
-    nodes = _launch_like(tmp_path, params)
-    processes.extend(nodes.values())
-    watcher = Node("watcher", context=rclpy_context)
-    latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    checkpoints: list[dict] = []
-    active: list[dict] = []
-    watcher.create_subscription(String, "/checkpoint", lambda m: checkpoints.append(json.loads(m.data)), latched)
-    watcher.create_subscription(String, "/eval/policy/active", lambda m: active.append(json.loads(m.data)), latched)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(watcher)
-    try:
-        deadline = time.monotonic() + 300
-        while not (len(checkpoints) >= 2 and any(a.get("num_tasks") == 2 for a in active)):
-            for p in nodes.values():
-                assert p.alive(), f"{p.name} exited ({p.proc.returncode}):\n{p.output()[-3000:]}"
-            assert time.monotonic() < deadline, (
-                "the pipeline did not learn both tasks; learner log:\n" + nodes["learner"].output()[-3000:])
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        executor.shutdown()
-        watcher.destroy_node()
-    run = tmp_path / "runs" / "continual"
-    assert sorted(p.name[:7] for p in (run / "datasets").glob("*.mcap")) == ["task000", "task001"]
-    assert [c["num_tasks"] for c in checkpoints[:2]] == [1, 2]
-    assert Path(checkpoints[1]["path"]).is_relative_to(run / "checkpoints")
-    # Ctrl-C under launch: every node gets two SIGINTs; each exits 0 without a traceback.
-    for p in nodes.values():
-        p.interrupt_like_launch(gap_s=0.0)
-    for p in nodes.values():
-        code = p.wait(30)
-        out = p.output()
-        assert code == 0 and "Traceback" not in out, f"{p.name}: exit {code}\n{out[-3000:]}"
 
 
 def _damaged_copy(run_dir: Path, tmp_path: Path) -> Path:

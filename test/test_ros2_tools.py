@@ -14,11 +14,12 @@ from __future__ import annotations
 import json
 import re
 import shlex
+import shutil
 import time
 
 import pytest
 import torch
-from ros_tools import Command, requires_ros2, ros2, shell, wait_for_nodes
+from ros_tools import Command, concurrently, requires_ros2, ros2, shell, wait_for_nodes
 
 from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.rollouts import scripted_dataset
@@ -48,8 +49,8 @@ def run_dir(tmp_path_factory):
     return out
 
 
-def own_services(node: str) -> set[str]:
-    listed = ros2("service", "list").stdout.split()
+def own_services(listed: list[str], node: str) -> set[str]:
+    """The services of `ros2 service list` that are the node's own."""
     return {s for s in listed if s.startswith(f"/{node}/") and not STANDARD_SERVICES.search(s)}
 
 
@@ -85,8 +86,9 @@ def test_ros2_pkg_and_run_start_every_executable_and_ctrl_c_stops_it(tmp_path):
                for exe in NODE_EXECUTABLES}
     try:
         wait_for_nodes(*(f"/{exe}" for exe in NODE_EXECUTABLES), timeout=60)
+        listed = ros2("service", "list").stdout.split()
         for exe, services in SERVICES.items():
-            assert own_services(exe) == services, exe
+            assert own_services(listed, exe) == services, exe
         out = call("/learner/cancel", "std_srvs/srv/Trigger")
         assert "success=False" in out and "no task is being learned" in out, out
     except BaseException:
@@ -134,29 +136,32 @@ def test_policy_through_ros2_topic_pub_echo_param_and_service(tmp_path, run_dir)
         assert json.loads(ros2("topic", "echo", "--once", "--field", "data", "policy/active", timeout=30)
                           .stdout.split("\n---")[0].strip().strip("'"))["num_tasks"] == 2
 
-        # A valid value, then an invalid one: refused with the reason; `ros2 param get` shows the valid one.
-        assert "Set parameter successful" in param_set("/policy", "seed", "7")
-        out = param_set("/policy", "seed", "-3")
-        assert "Setting parameter failed" in out and "seed out of range" in out and "value: -3" in out, out
-        assert param_get("/policy", "seed") == "Integer value is: 7"
-        # A damaged checkpoint: refused in one line naming the file, never "weights_only set to False".
-        damaged = tmp_path / "damaged"
-        import shutil
+        def seed() -> None:   # a valid value, then an invalid one: refused with the reason; get shows the valid
+            assert "Set parameter successful" in param_set("/policy", "seed", "7")
+            out = param_set("/policy", "seed", "-3")
+            assert "Setting parameter failed" in out and "seed out of range" in out and "value: -3" in out, out
+            assert param_get("/policy", "seed") == "Integer value is: 7"
 
-        shutil.copytree(run_dir / "task_01", damaged)
-        (damaged / "critic.pt").write_bytes(b"\x00not a torch file" * 20)
-        out = param_set("/policy", "checkpoint", str(damaged))
-        assert "Setting parameter failed" in out and str(damaged / "critic.pt") in out, out
-        assert "weights_only" not in out and len(out.strip().splitlines()) == 1, out
-        assert param_get("/policy", "checkpoint") == f"String value is: {run_dir}"
-        # A read-only one.
-        out = param_set("/policy", "torch_threads", "2")
-        assert "Setting parameter failed" in out and "read-only" in out, out
+        def damaged_checkpoint() -> None:   # refused in one line naming the file, never "weights_only=False"
+            damaged = tmp_path / "damaged"
+            shutil.copytree(run_dir / "task_01", damaged)
+            (damaged / "critic.pt").write_bytes(b"\x00not a torch file" * 20)
+            out = param_set("/policy", "checkpoint", str(damaged))
+            assert "Setting parameter failed" in out and str(damaged / "critic.pt") in out, out
+            assert "weights_only" not in out and len(out.strip().splitlines()) == 1, out
+            assert param_get("/policy", "checkpoint") == f"String value is: {run_dir}"
 
-        out = call("/policy/hold", "std_srvs/srv/SetBool", "{data: true}")
-        assert "success=True" in out and "reloads held" in out, out
-        out = call("/policy/hold", "std_srvs/srv/SetBool", "{data: false}")
-        assert "success=True" in out and "reloads resumed" in out, out
+        def read_only() -> None:
+            out = param_set("/policy", "torch_threads", "2")
+            assert "Setting parameter failed" in out and "read-only" in out, out
+
+        def hold() -> None:
+            out = call("/policy/hold", "std_srvs/srv/SetBool", "{data: true}")
+            assert "success=True" in out and "reloads held" in out, out
+            out = call("/policy/hold", "std_srvs/srv/SetBool", "{data: false}")
+            assert "success=True" in out and "reloads resumed" in out, out
+
+        concurrently(seed, damaged_checkpoint, read_only, hold)
     except BaseException:
         policy.kill()
         raise
@@ -181,13 +186,20 @@ def test_simulator_rate_params_and_services(tmp_path):
         assert rates, hz.output()
         assert abs(rates[-1] - rate) <= 0.1 * rate, f"ros2 topic hz: {rates} Hz, rate_hz {rate}"
 
-        assert "Set parameter successful" in param_set("/simulator", "seed", "11")
-        out = param_set("/simulator", "task_index", "9")
-        assert "Setting parameter failed" in out and "task_index 9 is outside the task sequence (0..4)" in out, out
-        assert param_get("/simulator", "task_index") == "Integer value is: 0"
-        out = param_set("/simulator", "diagnostics_period_s", "2.0")
-        assert "Setting parameter failed" in out and "read-only" in out, out
+        def seed() -> None:
+            assert "Set parameter successful" in param_set("/simulator", "seed", "11")
 
+        def task_index() -> None:   # refused with the reason; get shows the one in effect
+            out = param_set("/simulator", "task_index", "9")
+            assert "Setting parameter failed" in out and "task_index 9 is outside the task sequence (0..4)" in out, out
+            assert param_get("/simulator", "task_index") == "Integer value is: 0"
+
+        def read_only() -> None:
+            out = param_set("/simulator", "diagnostics_period_s", "2.0")
+            assert "Setting parameter failed" in out and "read-only" in out, out
+
+        concurrently(seed, task_index, read_only)
+        # the services, in order: each answer says the state the one before left
         out = call("/simulator/next_task", "std_srvs/srv/Trigger")
         assert "success=True" in out and "task 1" in out, out
         out = call("/simulator/reset", "std_srvs/srv/Trigger")
