@@ -209,3 +209,30 @@ def test_simulator_rate_params_and_services(tmp_path):
         sim.kill()
         raise
     stop_cleanly(sim)
+
+
+# A misspelt key per node and the name it was meant to be.
+MISSPELT = {"simulator": ("horizn", "horizon", "50"), "collector": ("profle", "profile", "test"),
+            "recorder": ("output_dri", "output_dir", "datasets"), "learner": ("checkpoint_dri", "checkpoint_dir", "c"),
+            "policy": ("task_indx", "task_index", "0")}
+
+
+def test_a_misspelt_parameter_is_refused_at_start_up_with_the_name_meant(tmp_path):
+    """`--params-file` with a typo (or `-p` with one): the node does not start on its defaults; it exits 1
+    with one line naming itself, the file (or -p), the key and the nearest declared name (`ros2 run` adds
+    its own "[ros2run]: Process exited with failure" line)."""
+    import yaml
+
+    def check(exe: str) -> None:
+        wrong, meant, value = MISSPELT[exe]
+        params = tmp_path / f"{exe}_typo.yaml"
+        params.write_text(yaml.safe_dump({exe: {"ros__parameters": {wrong: value}}}))
+        done = shell(f"ros2 run cugro_ros {exe} --ros-args --params-file {params.name} -p sed:=3", cwd=tmp_path)
+        err = [line for line in done.stderr.splitlines() if line.strip() and not line.startswith("[ros2run]")]
+        code = 2 if exe == "recorder" else 1    # the recorder's code for a refused parameter (docs/datasets.md)
+        assert done.returncode == code and len(err) == 1, f"{exe}: exit {done.returncode}\n{done.stdout}{done.stderr}"
+        assert err[0].startswith(f"{exe}: invalid ") and f": node /{exe}: " in err[0], err[0]
+        assert f"unknown parameter '{wrong}' (from --params-file {params.name}); did you mean '{meant}'?" in err[0]
+        assert "unknown parameter 'sed' (from -p); did you mean 'seed'?" in err[0] or exe in ("recorder", "learner")
+
+    concurrently(*(lambda exe=exe: check(exe) for exe in MISSPELT))

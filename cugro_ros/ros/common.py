@@ -38,6 +38,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.tasks import TaskSpec
 from cugro_ros.core.transition import TransitionLayout
+from cugro_ros.ros.undeclared import UndeclaredParameterError, check_undeclared
 
 # Topic names (relative).
 P = TypeVar("P")   # a node's parameter dataclass
@@ -191,6 +192,9 @@ class NodeParameters(Generic[P]):
                  ranges: Mapping[str, tuple[int, int] | tuple[float, float]] | None = None,
                  read_only: Collection[str] = (), constraints: Mapping[str, str] | None = None):
         self.values: P = type(defaults)(**declare_parameters(node, defaults, docs, ranges, read_only, constraints))
+        # A misspelt key is refused before the node does anything with the defaults it would run on instead;
+        # `qos_overrides.*` exist only once the publishers and subscriptions do (run_node checks those).
+        check_undeclared(node, None, skip_prefix="qos_overrides.")
         self._node = node
         self._tuples = {f.name for f in dataclasses.fields(defaults) if isinstance(getattr(defaults, f.name), tuple)}
         self._names = {f.name for f in dataclasses.fields(defaults)}
@@ -277,6 +281,7 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
         # context, which rclpy's Executor.__del__ then reported as a traceback ("Exception ignored").
         executor = make_executor()
         node = make_node()
+        check_undeclared(node, args)    # a misspelt or foreign key is refused, not ignored
         executor.add_node(node)
         if keep_spinning is None:
             executor.spin()
@@ -285,8 +290,8 @@ def run_node(name: str, make_node: Callable[[], Node], config_errors: tuple[type
                 executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (*config_errors, *STARTUP_PARAMETER_ERRORS) as exc:
-        if node is not None and not isinstance(exc, config_errors):
+    except (*config_errors, *STARTUP_PARAMETER_ERRORS, UndeclaredParameterError) as exc:
+        if node is not None and not isinstance(exc, (*config_errors, UndeclaredParameterError)):
             raise                               # not a value given at start: a bug, with its traceback
         print(f"{name}: {error_label}: {exc}", file=sys.stderr)
         return error_exit_code

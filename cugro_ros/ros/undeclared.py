@@ -1,0 +1,82 @@
+"""Parameters a node was given but does not declare: refused at start-up, never silently ignored.
+
+rclpy keeps every value of `--params-file FILE` and `-p name:=value` that applies to a node (its
+"parameter overrides") and uses those the node declares; the rest stay unread, so `horizn: 50` left
+the horizon at its default without a word. `check_undeclared(node, args)` runs once the node is built
+(its publishers' and subscriptions' `qos_overrides.*` parameters declared too) and raises
+`UndeclaredParameterError` naming the node, where the value came from (the parameter file that holds
+it, or -p) and the nearest declared name.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+
+from cugro_ros.core.profiles import ConfigError
+
+
+class UndeclaredParameterError(ConfigError):
+    """A parameter given to a node that the node has no parameter for."""
+
+
+def check_undeclared(node: Node, args: Iterable[str] | None, skip_prefix: str | None = None) -> None:
+    """Raise UndeclaredParameterError if `node` was given a parameter it has not declared (`skip_prefix`:
+    names not judged yet). `args`: the node's command line (sys.argv when None), for the file names."""
+    given = set(node._parameter_overrides)   # rclpy's own record of what FILE / -p gave this node
+    unknown = sorted(name for name in given if not node.has_parameter(name)
+                     and not (skip_prefix and name.startswith(skip_prefix)))
+    if not unknown:
+        return
+    declared = sorted(node._parameters)
+    files = _params_files(args)
+    problems = []
+    for name in unknown:
+        source = next((f"--params-file {f}" for f in files if name in _keys_of(f)), "-p")
+        near = difflib.get_close_matches(name, declared, n=1, cutoff=0.6)
+        problems.append(f"unknown parameter '{name}' (from {source})" + (f"; did you mean '{near[0]}'?" if near
+                                                                          else ""))
+    raise UndeclaredParameterError(f"node {node.get_fully_qualified_name()}: " + "; ".join(problems)
+                                   + f" (its parameters: `ros2 param list {node.get_fully_qualified_name()}`)")
+
+
+def _params_files(args: Iterable[str] | None) -> list[str]:
+    """The FILEs of every `--params-file FILE` among the node's arguments (sys.argv when None)."""
+    import sys
+
+    args = list(sys.argv if args is None else args)
+    return [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--params-file"]
+
+
+def _keys_of(path: str) -> set[str]:
+    """Every parameter name a ROS 2 parameter file sets, for any node (nested keys joined with dots)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError):
+        return set()
+    keys: set[str] = set()
+
+    def walk(section: Any) -> None:
+        if isinstance(section, Mapping):
+            for key, value in section.items():
+                if key == "ros__parameters" and isinstance(value, Mapping):
+                    keys.update(_flatten(value))
+                else:
+                    walk(value)
+
+    walk(data)
+    return keys
+
+
+def _flatten(params: Mapping[str, Any], prefix: str = "") -> set[str]:
+    out: set[str] = set()
+    for key, value in params.items():
+        name = f"{prefix}{key}"
+        out |= _flatten(value, f"{name}.") if isinstance(value, Mapping) else {name}
+    return out
