@@ -286,3 +286,23 @@ def test_the_table_stops_producers_first_and_starts_the_collector_last():
                                                            ["learner", "policy", "eval_simulator"]]
     assert [n.key for n in NODES if n.starts_last] == ["collector"]
     assert len({n.key for n in NODES}) == len(NODES)
+
+
+def test_a_misspelt_key_in_a_profile_is_refused_before_anything_starts(tmp_path):
+    """Every node section's keys are the node's parameters: a typo is named (file, section, key, the name
+    meant) and nothing starts, instead of a run on the default it would have replaced."""
+    import yaml
+
+    profile = yaml.safe_load(PROFILE.read_text())
+    profile["simulator"]["ros__parameters"]["horizn"] = 50
+    profile["eval"]["policy"]["ros__parameters"]["checkpont"] = "x"
+    bad = tmp_path / "typo.yaml"
+    bad.write_text(yaml.safe_dump(profile))
+    command = [*_command(tmp_path / "run")]
+    command[command.index(str(PROFILE))] = str(bad)
+    result = subprocess.run(command, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.splitlines() == [
+        f"cugro pipeline: {bad}: eval/policy: unknown parameter 'checkpont' (node policy); did you mean 'checkpoint'?",
+        f"cugro pipeline: {bad}: simulator: unknown parameter 'horizn' (node simulator); did you mean 'horizon'?"]
+    assert not (tmp_path / "run").exists()

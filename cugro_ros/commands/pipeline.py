@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from cugro_ros.ros.coordinator import run_pipeline
     from cugro_ros.ros.nodes.simulator import SimulatorConfig, build_sequence
+    from cugro_ros.ros.undeclared import undeclared_in_profile
     from cugro_ros.runs.pipeline_profile import ConfigError, load_profile, resolve_profile
     from cugro_ros.runs.topology import pipeline_namespace
 
@@ -52,12 +53,15 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         profile = load_profile(resolve_profile(args.config))
+        unknown = undeclared_in_profile(profile)
+        if unknown:   # refused before any node starts, every one named (each node would refuse its own)
+            raise ConfigError("\n".join(unknown))
         if args.no_tensorboard:
             profile.settings = dataclasses.replace(profile.settings, tensorboard=False)
         sim = {k: v for k, v in profile.params("simulator").items() if k in SimulatorConfig.__dataclass_fields__}
         tasks = build_sequence(SimulatorConfig(**sim))
     except (ConfigError, TypeError) as exc:
-        print(f"cugro pipeline: {exc}", file=sys.stderr)
+        print("\n".join(f"cugro pipeline: {line}" for line in str(exc).splitlines()), file=sys.stderr)
         return 2
     collector = profile.params("collector")
     num_tasks = min(len(tasks), collector.get("max_tasks") or len(tasks))

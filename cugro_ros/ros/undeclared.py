@@ -80,3 +80,41 @@ def _flatten(params: Mapping[str, Any], prefix: str = "") -> set[str]:
         name = f"{prefix}{key}"
         out |= _flatten(value, f"{name}.") if isinstance(value, Mapping) else {name}
     return out
+
+
+# Each executable's parameters: the dataclass its NodeParameters declares (node module, class name).
+_NODE_PARAMETERS = {
+    "simulator": ("cugro_ros.ros.nodes.simulator", "SimulatorConfig"),
+    "collector": ("cugro_ros.ros.nodes.collector", "CollectorParams"),
+    "recorder": ("cugro_ros.ros.nodes.recorder", "RecorderParams"),
+    "learner": ("cugro_ros.runs.learner_setup", "LearnerParams"),
+    "policy": ("cugro_ros.ros.nodes.policy", "PolicyParams"),
+}
+# Declared by every rclpy node, or per endpoint once it exists (judged by the node itself at start-up).
+_EVERY_NODE = {"use_sim_time", "start_type_description_service"}
+
+
+def declared_parameters(executable: str) -> set[str]:
+    """The names the node `executable` declares (from its parameter dataclass; no node is built)."""
+    import dataclasses
+    import importlib
+
+    module, cls = _NODE_PARAMETERS[executable]
+    return {f.name for f in dataclasses.fields(getattr(importlib.import_module(module), cls))} | _EVERY_NODE
+
+
+def undeclared_in_profile(profile) -> list[str]:
+    """One line per key of a pipeline profile's node sections that its node does not have, before anything
+    starts (each node refuses it too: `check_undeclared`). `profile`: a runs.pipeline_profile.PipelineProfile."""
+    from cugro_ros.runs.topology import NODE_SECTIONS, NODES
+
+    problems = []
+    for spec in NODES:
+        declared = declared_parameters(spec.executable)
+        for name in sorted(_flatten(profile.params(spec.key))):
+            if name in declared or name.startswith("qos_overrides."):
+                continue
+            near = difflib.get_close_matches(name, sorted(declared), n=1, cutoff=0.6)
+            problems.append(f"{profile.path}: {'/'.join(NODE_SECTIONS[spec.key])}: unknown parameter '{name}' "
+                            f"(node {spec.executable})" + (f"; did you mean '{near[0]}'?" if near else ""))
+    return problems
