@@ -57,6 +57,26 @@ class NodeHarness:
             node.destroy_node()
 
 
+TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}   # a few steps per phase, for a real checkpoint
+
+
+def tiny_run_dir(out: pathlib.Path, num_tasks: int = 2) -> pathlib.Path:
+    """A real HalfCheetah-Vel run directory (task_00/ ... ) at `out`, a few steps per task at the `test`
+    profile (seconds): a checkpoint for the policy to serve."""
+    import torch
+
+    from cugro_ros.core.cugro.config import load_config
+    from cugro_ros.core.cugro.rollouts import scripted_dataset
+    from cugro_ros.core.tasks import reference_tasks
+    from cugro_ros.runs.trainer import ContinualTrainer
+
+    torch.set_num_threads(1)
+    specs = reference_tasks("halfcheetah_vel", num_tasks, horizon=20)
+    ContinualTrainer(load_config("test", TINY), "cugro", out, final=False).run(
+        [scripted_dataset(spec, 60, seed=spec.index) for spec in specs])
+    return out
+
+
 def subprocess_env(**extra: str) -> dict[str, str]:
     """This session's ROS_DOMAIN_ID / discovery range (conftest), the install prefix on the ament index,
     unbuffered output, one OpenMP thread unless set."""

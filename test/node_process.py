@@ -7,46 +7,30 @@ stops it as launch does on Ctrl-C: the terminal's SIGINT to the whole group, the
 
 from __future__ import annotations
 
-import os
 import pathlib
 import signal
-import subprocess
 import sys
 import time
 
 from helpers import ROOT, subprocess_env  # noqa: F401  (re-exported for the tests that import it from here)
+from ros_tools import Command
 
 INSTALL_LIB = ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros"
 
 
-class NodeProcess:
+class NodeProcess(Command):
     def __init__(self, executable: str, *ros_args: str, cwd: pathlib.Path, log: pathlib.Path):
         assert (INSTALL_LIB / executable).exists(), f"{INSTALL_LIB / executable} missing: run scripts/setup.sh"
         self.name = executable
-        self.log = log
-        command = " ".join([f". {ROOT / 'install' / 'local_setup.bash'} && exec {INSTALL_LIB / executable}",
-                            "--ros-args", *ros_args])
-        self._out = open(log, "w")
         # A process group of its own, as a terminal gives a command: Ctrl-C reaches the node and its children.
-        self.proc = subprocess.Popen(["bash", "-c", command], cwd=cwd, env=subprocess_env(), stdout=self._out,
-                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def output(self) -> str:
-        if not self._out.closed:
-            self._out.flush()
-        return self.log.read_text(errors="replace")
+        super().__init__(" ".join([str(INSTALL_LIB / executable), "--ros-args", *ros_args]), cwd, log,
+                         prelude=f". {ROOT / 'install' / 'local_setup.bash'} && ")
 
     def interrupt_like_launch(self, gap_s: float = 0.05) -> None:
         """Ctrl-C under `ros2 launch`: the terminal's SIGINT to the process group (the node and, for the
         learner, its worker), then launch's own SIGINT to the node."""
         if self.alive():
-            try:
-                os.killpg(self.proc.pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
+            self.interrupt()
             time.sleep(gap_s)
         if self.alive():
             self.proc.send_signal(signal.SIGINT)
@@ -56,16 +40,6 @@ class NodeProcess:
         if self.alive():
             self.proc.send_signal(signal.SIGKILL)
         self.proc.wait(timeout=10)
-
-    def wait(self, timeout: float = 20.0) -> int:
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-            raise AssertionError(f"{self.name} did not exit within {timeout} s:\n{self.output()[-3000:]}") from None
-        finally:
-            self._out.close()
 
     def stop_and_check_clean(self, timeout: float = 20.0) -> None:
         """Interrupt as launch does; the node must exit 0 with no traceback."""

@@ -83,11 +83,13 @@ class Command:
     """A long-running command line (`ros2 launch ...`, `ros2 run ...`, `ros2 topic echo ...`) typed into a
     terminal: a process group of its own, so that `interrupt()` is the terminal's Ctrl-C to all of it."""
 
-    def __init__(self, command: str, cwd: pathlib.Path, log: pathlib.Path):
+    def __init__(self, command: str, cwd: pathlib.Path, log: pathlib.Path, prelude: str = ""):
+        """`prelude`: bash run before the command in the same shell (e.g. sourcing a setup file); the command
+        is exec'd, so the process is the command itself."""
         self.command = command
         self.log = log
         self._out = open(log, "w")
-        self.proc = subprocess.Popen(["bash", "-c", f"exec {command}"], cwd=cwd, env=subprocess_env(),
+        self.proc = subprocess.Popen(["bash", "-c", f"{prelude}exec {command}"], cwd=cwd, env=subprocess_env(),
                                      stdout=self._out, stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
     def alive(self) -> bool:
@@ -106,7 +108,7 @@ class Command:
             except ProcessLookupError:
                 pass
 
-    def wait(self, timeout: float) -> int:
+    def wait(self, timeout: float = 20.0) -> int:
         try:
             return self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:

@@ -20,20 +20,16 @@ import time
 
 import pytest
 import rclpy
-import torch
 from diagnostic_msgs.msg import DiagnosticArray
-from helpers import ROOT, spin_until
+from helpers import ROOT, spin_until, tiny_run_dir
 from rclpy.executors import SingleThreadedExecutor
 from ros_tools import Command, requires_ros2, shell, wait_for_nodes
 
-from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.rollouts import scripted_dataset
 from cugro_ros.core.data import write_dataset
 from cugro_ros.core.tasks import reference_tasks
 from cugro_ros.runs.topology import NODES
-from cugro_ros.runs.trainer import ContinualTrainer
 
-TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
 SKIPPED_DIRS = ("experiments", "results")       # generated reports, not instructions
 INLINE_PAGES = ("docs/interfaces.md", "docs/scale-out.md")
 INLINE = re.compile(r"`(ros2 (?:topic pub|service call|param set) [^`]*)`")
@@ -213,11 +209,8 @@ def page(tmp_path):
 def work(tmp_path_factory) -> pathlib.Path:
     """A working directory holding `runs/ckpt`: a real 3-task HalfCheetah-Vel run (task_00..task_02) at
     the `test` profile, a few steps each."""
-    torch.set_num_threads(1)
     work = tmp_path_factory.mktemp("doc_work")
-    specs = reference_tasks("halfcheetah_vel", 3, horizon=20)
-    ContinualTrainer(load_config("test", TINY), "cugro", work / "runs" / "ckpt", final=False).run(
-        [scripted_dataset(spec, 60, seed=spec.index) for spec in specs])
+    tiny_run_dir(work / "runs" / "ckpt", num_tasks=3)
     return work
 
 

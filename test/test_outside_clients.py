@@ -11,32 +11,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from diagnostic_msgs.msg import DiagnosticArray
+from helpers import tiny_run_dir
 from node_process import ROOT, NodeProcess
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
-from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.rollouts import scripted_dataset
 from cugro_ros.core.tasks import reference_tasks
-from cugro_ros.runs.trainer import ContinualTrainer
 
-TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
 DEFAULT_QOS = 10   # what rclpy gives `create_publisher(T, topic, 10)`: RELIABLE, VOLATILE, KEEP_LAST 10
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    """A real 2-task HalfCheetah-Vel run directory (task_00/, task_01/), a few steps at the `test` profile."""
-    torch.set_num_threads(1)
-    out = tmp_path_factory.mktemp("outside_run") / "ckpt"
-    specs = reference_tasks("halfcheetah_vel", 2, horizon=20)
-    ContinualTrainer(load_config("test", TINY), "cugro", out, final=False).run(
-        [scripted_dataset(spec, 60, seed=spec.index) for spec in specs])
-    return out
+    """A real 2-task HalfCheetah-Vel run directory (task_00/, task_01/)."""
+    return tiny_run_dir(tmp_path_factory.mktemp("outside_run") / "ckpt")
 
 
 class Client(Node):

@@ -10,34 +10,25 @@ import shutil
 
 import numpy as np
 import pytest
-import torch
 from diagnostic_msgs.msg import DiagnosticArray
-from helpers import NodeHarness
+from helpers import NodeHarness, tiny_run_dir
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, String
 
-from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.policy import CuGROPolicy
 from cugro_ros.core.cugro.rollouts import scripted_dataset
 from cugro_ros.core.tasks import reference_tasks
 from cugro_ros.ros import common
 from cugro_ros.ros.nodes.policy import PolicyNode
-from cugro_ros.runs.trainer import ContinualTrainer
 
 SEED = 3
-TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     """A real 2-task run directory (task_00/, task_01/) trained for a few steps at the `test` profile."""
-    torch.set_num_threads(1)
-    out = tmp_path_factory.mktemp("policy_run") / "ckpt"
-    specs = reference_tasks("halfcheetah_vel", 2, horizon=20)
-    datasets = [scripted_dataset(spec, 60, seed=spec.index) for spec in specs]
-    ContinualTrainer(load_config("test", TINY), "cugro", out, final=False).run(datasets)
-    return out
+    return tiny_run_dir(tmp_path_factory.mktemp("policy_run") / "ckpt")
 
 
 class Probe(Node):

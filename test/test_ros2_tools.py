@@ -18,16 +18,12 @@ import shutil
 import time
 
 import pytest
-import torch
+from helpers import tiny_run_dir
 from ros_tools import Command, concurrently, requires_ros2, ros2, shell, wait_for_nodes
 
-from cugro_ros.core.cugro.config import load_config
-from cugro_ros.core.cugro.rollouts import scripted_dataset
 from cugro_ros.core.tasks import reference_tasks
-from cugro_ros.runs.trainer import ContinualTrainer
 
 pytestmark = requires_ros2
-TINY = {"behavior.steps": 5, "state.steps": 5, "critic.steps": 5}
 NODE_EXECUTABLES = ("simulator", "collector", "recorder", "learner", "policy")
 # The services every node has from rclcpp/rclpy (parameters, type descriptions): not the node's own.
 STANDARD_SERVICES = re.compile(r"/(describe_parameters|get_parameter_types|get_parameters|list_parameters|"
@@ -40,13 +36,8 @@ OBS_DIM, ACT_DIM = 17, 6     # HalfCheetah
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    """A 2-task HalfCheetah-Vel run directory (task_00/, task_01/), a few steps at the `test` profile."""
-    torch.set_num_threads(1)
-    out = tmp_path_factory.mktemp("tools_run") / "ckpt"
-    specs = reference_tasks("halfcheetah_vel", 2, horizon=20)
-    ContinualTrainer(load_config("test", TINY), "cugro", out, final=False).run(
-        [scripted_dataset(spec, 60, seed=spec.index) for spec in specs])
-    return out
+    """A 2-task HalfCheetah-Vel run directory (task_00/, task_01/)."""
+    return tiny_run_dir(tmp_path_factory.mktemp("tools_run") / "ckpt")
 
 
 def own_services(listed: list[str], node: str) -> set[str]:
