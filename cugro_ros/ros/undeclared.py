@@ -11,6 +11,7 @@ it, or -p) and the nearest declared name.
 from __future__ import annotations
 
 import difflib
+import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -32,22 +33,23 @@ def check_undeclared(node: Node, args: Iterable[str] | None, skip_prefix: str | 
                      and not (skip_prefix and name.startswith(skip_prefix)))
     if not unknown:
         return
-    declared = sorted(node._parameters)
-    files = _params_files(args)
+    declared = set(node._parameters)
+    files = {f: _keys_of(f) for f in _params_files(args)}
     problems = []
     for name in unknown:
-        source = next((f"--params-file {f}" for f in files if name in _keys_of(f)), "-p")
-        near = difflib.get_close_matches(name, declared, n=1, cutoff=0.6)
-        problems.append(f"unknown parameter '{name}' (from {source})" + (f"; did you mean '{near[0]}'?" if near
-                                                                          else ""))
+        source = next((f"--params-file {f}" for f, keys in files.items() if name in keys), "-p")
+        problems.append(f"unknown parameter '{name}' (from {source})" + _did_you_mean(name, declared))
     raise UndeclaredParameterError(f"node {node.get_fully_qualified_name()}: " + "; ".join(problems)
                                    + f" (its parameters: `ros2 param list {node.get_fully_qualified_name()}`)")
 
 
+def _did_you_mean(name: str, declared: Iterable[str]) -> str:
+    near = difflib.get_close_matches(name, sorted(declared), n=1, cutoff=0.6)
+    return f"; did you mean '{near[0]}'?" if near else ""
+
+
 def _params_files(args: Iterable[str] | None) -> list[str]:
     """The FILEs of every `--params-file FILE` among the node's arguments (sys.argv when None)."""
-    import sys
-
     args = list(sys.argv if args is None else args)
     return [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--params-file"]
 
@@ -114,7 +116,6 @@ def undeclared_in_profile(profile) -> list[str]:
         for name in sorted(_flatten(profile.params(spec.key))):
             if name in declared or name.startswith("qos_overrides."):
                 continue
-            near = difflib.get_close_matches(name, sorted(declared), n=1, cutoff=0.6)
             problems.append(f"{profile.path}: {'/'.join(NODE_SECTIONS[spec.key])}: unknown parameter '{name}' "
-                            f"(node {spec.executable})" + (f"; did you mean '{near[0]}'?" if near else ""))
+                            f"(node {spec.executable})" + _did_you_mean(name, declared))
     return problems
