@@ -24,11 +24,16 @@ HELP = "collect behavior datasets in process: one SAC/TD3 agent trained from scr
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--family", required=True, help="task family (see `cugro tasks`)")
-    parser.add_argument("--tasks", type=int, default=3, help="number of tasks (the family's reference list, "
-                        "unless --sample-seed)")
-    parser.add_argument("--sample-seed", type=at_least(0), default=None, help="sample the tasks with this seed instead")
-    parser.add_argument("--horizon", type=int, default=200, help="episode horizon")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--family", help="task family (see `cugro tasks`)")
+    source.add_argument("--task-file", metavar="FILE", help="a task file (config/tasks_*.yaml form; its family may "
+                        "be defined in it, e.g. any gymnasium env id)")
+    parser.add_argument("--tasks", type=int, default=None, help="number of tasks (--family: its reference list, "
+                        "unless --sample-seed; default 3. --task-file: its first N; default all)")
+    parser.add_argument("--sample-seed", type=at_least(0), default=None, help="--family: sample the tasks with this "
+                        "seed instead")
+    parser.add_argument("--horizon", type=int, default=None, help="--family: episode horizon (default 200; a task "
+                        "file sets its own)")
     parser.add_argument("--profile", default="cpu", help="collection profile: a name (config/collect_<name>.yaml:"
                         " test, demo, cpu, paper) or a YAML path")
     parser.add_argument("--out", type=output_dir, required=True, help="output directory: one dataset file per task")
@@ -50,16 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from cugro_ros.core.tasks import TaskSpecError, get_family
+    from cugro_ros.core.tasks import TaskSpecError
     from cugro_ros.runs.collect import ConfigError, collect_tasks, load_profile
 
     torch.set_num_threads(1)
     try:
-        family = get_family(args.family)
-        if args.sample_seed is None:
-            specs = family.reference_tasks(args.tasks, args.horizon)
-        else:
-            specs = family.sample(args.tasks, args.sample_seed, args.horizon)
+        specs = task_specs(args)
         config = load_profile(args.profile).replace(steps=args.steps, warmup_steps=args.warmup_steps,
                                                     agent=args.agent)
         for spec in specs:
@@ -67,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, TaskSpecError, ValueError) as exc:
         print(f"cugro collect: {exc}", file=sys.stderr)
         return 2
-    print(f"collecting {len(specs)} {family.name} task(s), profile '{config.name}': {config.steps} steps each "
+    print(f"collecting {len(specs)} {specs[0].family} task(s), profile '{config.name}': {config.steps} steps each "
           f"({config.warmup_steps} warm-up), agent {config.agent}, seed {args.seed}, {args.transport}"
           f"{f', jobs {args.jobs}' if args.transport == 'inprocess' else ''} -> {args.out}",
           file=sys.stderr, flush=True)
@@ -84,6 +85,25 @@ def run(args: argparse.Namespace) -> int:
 
     collect_tasks(specs, config, args.seed, args.out, jobs=args.jobs, on_done=report)
     return 0
+
+
+def task_specs(args: argparse.Namespace) -> list:
+    """The tasks `--family` or `--task-file` names (TaskSpecError naming the option that does not apply)."""
+    from cugro_ros.core.task_sequence import family_sequence, load_task_file
+    from cugro_ros.core.tasks import DEFAULT_HORIZON, TaskSpecError, check_int
+
+    if args.family is not None:
+        tasks = 3 if args.tasks is None else args.tasks
+        horizon = DEFAULT_HORIZON if args.horizon is None else check_int(args.horizon, "--horizon", 1)
+        return family_sequence(args.family, tasks, args.sample_seed, horizon)
+    for option, value in (("--sample-seed", args.sample_seed), ("--horizon", args.horizon)):
+        if value is not None:
+            raise TaskSpecError(f"{option} applies to --family; the task file sets its own tasks and horizon")
+    specs = load_task_file(args.task_file)
+    if args.tasks is not None:
+        check_int(args.tasks, "--tasks", 1, len(specs))
+        specs = specs[:args.tasks]
+    return specs
 
 
 def _node_executables() -> Path:
@@ -111,8 +131,11 @@ def collect_over_ros(args: argparse.Namespace, config, num_tasks: int) -> int:
         return 2
     out = Path(args.out).resolve()
     profile = str(profile_path(args.profile).resolve())
-    sim_params = {"family": args.family, "num_tasks": num_tasks, "horizon": args.horizon, "seed": args.seed,
-                  "sample_seed": -1 if args.sample_seed is None else args.sample_seed}
+    if args.task_file is not None:
+        sim_params = {"task_file": str(Path(args.task_file).resolve()), "seed": args.seed}  # max_tasks stops it
+    else:
+        sim_params = {"family": args.family, "num_tasks": num_tasks, "horizon": args.horizon or 200,
+                      "seed": args.seed, "sample_seed": -1 if args.sample_seed is None else args.sample_seed}
     collector_params = {"profile": profile, "steps_per_task": config.steps, "warmup_steps": config.warmup_steps,
                         "agent": config.agent, "seed": args.seed, "output_dir": str(out), "max_tasks": num_tasks,
                         "exit_when_done": True}

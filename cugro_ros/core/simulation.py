@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cugro_ros.core.tasks import TaskSpec, make_env
+from cugro_ros.core.tasks import TaskSpec, make_env, step_seconds
 from cugro_ros.core.transition import TransitionLayout
 
 
@@ -61,7 +61,7 @@ class TaskSimulator:
         self.env = make_env(spec)
         self.action_low = self.env.action_space.low.astype(np.float64)
         self.action_high = self.env.action_space.high.astype(np.float64)
-        self.dt = float(self.env.unwrapped.dt)  # simulated seconds per step (frame_skip * timestep)
+        self.dt = step_seconds(spec, self.env)  # simulated seconds per step (MuJoCo: frame_skip * timestep)
         self.layout = TransitionLayout(int(np.prod(self.env.observation_space.shape)),
                                        int(np.prod(self.env.action_space.shape)))
         self.seq = 0

@@ -18,6 +18,15 @@ Generator (the family's reference list, or `num_tasks` specs sampled with `sampl
     num_tasks: 5
     sample_seed: 3      # omit or null: the family's reference list
 
+`family` may also define a family that is not built in (core/families/definition.py has the form);
+each task's params are then passed to its env's constructor::
+
+    family: {name: my_pendulum, env_id: Pendulum-v1}
+    horizon: 100
+    tasks:
+      - params: {g: 9.81}
+      - params: {g: 5.0}
+
 Every error is a `TaskSpecError` whose message names the file and the offending entry/field.
 This module is ROS-free; the simulator node resolves relative file names against the working
 directory and the package's config directories.
@@ -31,21 +40,29 @@ from typing import Any
 
 import yaml
 
-from cugro_ros.core.tasks import DEFAULT_HORIZON, TaskSpec, TaskSpecError, check_int, get_family
+from cugro_ros.core.tasks import (
+    DEFAULT_HORIZON,
+    TaskSpec,
+    TaskSpecError,
+    check_int,
+    reference_tasks,
+    resolve_family,
+    sample_tasks,
+)
 
 _TOP_LEVEL_KEYS = {"family", "horizon", "tasks", "num_tasks", "sample_seed", "description"}
 _ENTRY_KEYS = {"family", "index", "params", "horizon", "env_id"}
 
 
-def family_sequence(family: str, num_tasks: int | None = None, sample_seed: int | None = None,
+def family_sequence(family: str | dict, num_tasks: int | None = None, sample_seed: int | None = None,
                     horizon: int = DEFAULT_HORIZON) -> list[TaskSpec]:
     """The family's reference tasks (first `num_tasks`), or `num_tasks` sampled with `sample_seed`."""
-    fam = get_family(family)
+    fam = resolve_family(family)
     if sample_seed is None:
-        return fam.reference_tasks(num_tasks, horizon)
+        return reference_tasks(fam, num_tasks, horizon)
     if num_tasks is None:
         raise TaskSpecError("num_tasks is required when sample_seed is given")
-    return fam.sample(check_int(num_tasks, "num_tasks", 1), check_int(sample_seed, "sample_seed", 0), horizon)
+    return sample_tasks(fam, check_int(num_tasks, "num_tasks", 1), check_int(sample_seed, "sample_seed", 0), horizon)
 
 
 def parse_task_sequence(data: Any, source: str = "<task file>") -> list[TaskSpec]:
@@ -57,6 +74,8 @@ def parse_task_sequence(data: Any, source: str = "<task file>") -> list[TaskSpec
         raise TaskSpecError(f"{source}: unknown top-level key(s) {sorted(unknown)}; known: {sorted(_TOP_LEVEL_KEYS)}")
     horizon = check_int(data.get("horizon", DEFAULT_HORIZON), f"{source}: horizon", 1)
     family = data.get("family")
+    if family is not None:
+        family = resolve_family(family, f"{source}: family")
     if "tasks" in data:
         if "num_tasks" in data or "sample_seed" in data:
             raise TaskSpecError(f"{source}: give either 'tasks' or 'num_tasks'/'sample_seed', not both")
@@ -85,12 +104,12 @@ def _parse_entry(entry: Any, position: int, family: Any, horizon: int, where: st
     index = entry.get("index", position)
     if index != position:
         raise TaskSpecError(f"{where}.index is {index!r}, but the entry is at position {position}")
-    fam = entry.get("family", family)
+    fam = resolve_family(entry["family"], f"{where}.family") if "family" in entry else family
     if fam is None:
         raise TaskSpecError(f"{where} has no 'family' (and the file sets no default)")
     try:
-        return TaskSpec(fam, position, dict(entry.get("params") or {}), entry.get("horizon", horizon),
-                        entry.get("env_id", ""))
+        return TaskSpec(fam.name, position, dict(entry.get("params") or {}), entry.get("horizon", horizon),
+                        entry.get("env_id", ""), fam.definition)
     except TaskSpecError as exc:
         raise TaskSpecError(f"{where}: {exc}") from None
 

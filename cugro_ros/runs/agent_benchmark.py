@@ -53,10 +53,10 @@ def make_benchmark_env(env_id: str):
     horizon, e.g. halfcheetah_vel:4)."""
     import gymnasium as gym
 
-    from cugro_ros.core.tasks import FAMILIES, make_env, reference_tasks
+    from cugro_ros.core.tasks import known_families, make_env, reference_tasks
 
     family, sep, index = env_id.partition(":")
-    if not sep or family not in FAMILIES:
+    if not sep or family not in known_families():
         try:
             env = gym.make(env_id)
         except gym.error.Error as exc:   # NameNotFound, VersionNotFound, a missing extra (box2d)...

@@ -71,7 +71,7 @@ from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.normalize import MinMaxNormalizer
 from cugro_ros.core.precision import PrecisionError, check_precision, compute_precision
 from cugro_ros.core.progress import ProgressLog
-from cugro_ros.core.tasks import TaskSpec, make_env
+from cugro_ros.core.tasks import action_bounds
 
 PHASES = ("replay", "state", "behavior", "relabel", "critic")
 
@@ -81,14 +81,6 @@ __all__ = ["PHASES", "CuGROLearner", "LearnerError", "PolicyFrame", "TaskProgres
 
 class LearnerError(ValueError):
     """Inputs to the learner do not fit (dimensions, task order, missing old datasets)."""
-
-
-def _action_bounds(spec: TaskSpec) -> tuple[list[float], list[float]]:
-    env = make_env(spec)
-    try:
-        return env.action_space.low.astype(float).tolist(), env.action_space.high.astype(float).tolist()
-    finally:
-        env.close()
 
 
 # --------------------------------------------------------------------------------------------
@@ -165,7 +157,7 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
     def _make_record(self, dataset: Dataset) -> TaskRecord:
         returns = monte_carlo_returns(dataset.rewards, episode_cuts(dataset.terminated, dataset.truncated,
                                                                     dataset.episode), self.config.critic.gamma)
-        low, high = _action_bounds(dataset.spec)
+        low, high = action_bounds(dataset.spec)
         return TaskRecord(dataset.spec, MinMaxNormalizer().fit(dataset.obs), MinMaxNormalizer().fit(dataset.actions),
                           ReturnStats.fit(returns, self.config.critic.std_floor), len(dataset),
                           dataset_fingerprint(dataset), float(dataset.behavior_return), float(dataset.random_return),

@@ -49,7 +49,7 @@ from std_srvs.srv import SetBool, Trigger
 from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.simulation import ACTION_REJECT_REASONS, ActionError, SimulationDiverged, TaskSimulator
 from cugro_ros.core.task_sequence import family_sequence, load_task_file, resolve_task_file
-from cugro_ros.core.tasks import DEFAULT_HORIZON, FAMILIES, TaskSpec, TaskSpecError
+from cugro_ros.core.tasks import DEFAULT_HORIZON, TaskSpec, TaskSpecError, known_families
 from cugro_ros.ros import common
 
 MODES = ("lockstep", "realtime")
@@ -128,8 +128,8 @@ def check_config(cfg: SimulatorConfig, tasks: list[TaskSpec]) -> None:
         raise ConfigError(f"diagnostics_period_s must be > 0, got {cfg.diagnostics_period_s}")
     if cfg.seed < 0:
         raise ConfigError(f"seed must be >= 0, got {cfg.seed}")
-    if not cfg.task_file and cfg.family not in FAMILIES:
-        raise ConfigError(f"family '{cfg.family}' is unknown; known: {sorted(FAMILIES)}")
+    if not cfg.task_file and cfg.family not in known_families():
+        raise ConfigError(f"family '{cfg.family}' is unknown; known: {sorted(known_families())}")
     if not 0 <= cfg.task_index < len(tasks):
         raise ConfigError(f"task_index {cfg.task_index} is outside the task sequence (0..{len(tasks) - 1}); "
                           "set task_index together with (or before) a shorter sequence")
@@ -227,7 +227,7 @@ class SimulatorNode(Node):
         ranges = {"rate_hz": (0.1, 10000.0), "num_tasks": (0, 10000), "sample_seed": (-1, 2**31 - 1),
                   "horizon": (0, 10**9), "task_index": (0, 10**6), "seed": (0, 2**31 - 1),
                   "switch_settle_s": (0.0, 10.0), "diagnostics_period_s": (0.01, 3600.0)}
-        constraints = {"mode": "lockstep | realtime", "family": " | ".join(sorted(FAMILIES))}
+        constraints = {"mode": "lockstep | realtime", "family": " | ".join(sorted(known_families()))}
         parameters = common.NodeParameters(self, SimulatorConfig(), docs, ranges, read_only=("diagnostics_period_s",),
                                            constraints=constraints)
         if self.get_parameter("use_sim_time").value:

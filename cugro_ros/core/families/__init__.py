@@ -1,0 +1,2 @@
+"""Task families: built in (builtin.py), added by packages' entry points or defined in task files
+(definition.py), found by name or by a spec's own definition (registry.py)."""
