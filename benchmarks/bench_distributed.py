@@ -113,6 +113,7 @@ def main() -> int:
             files.append(str(write_dataset(root / f"task{i}.mcap", scripted_dataset(spec, args.transitions, seed=i))))
         sets = ["--config", args.config]
         for key, value in (("behavior.steps", args.steps), ("state.steps", args.steps),
+                           ("behavior.epochs", "null"), ("state.epochs", "null"), ("critic.epochs", "null"),
                            ("critic.steps", 2 * args.steps), ("behavior.batch_size", args.batch),
                            ("state.batch_size", args.batch), ("critic.batch_size", args.batch),
                            ("replay.steps", args.replay_steps), ("state.train_on_final_task", "true"),

@@ -59,7 +59,8 @@ def build_checkpoint(profile: Path, out: Path) -> Path:
     torch.set_num_threads(1)
     learner = load_profile(profile).params("learner")
     overrides = dict(parse_override(o) for o in learner.get("config_overrides", []))
-    overrides.update({"behavior.steps": 2, "state.steps": 2, "critic.steps": 2})   # timing only
+    overrides.update({"behavior.steps": 2, "state.steps": 2, "critic.steps": 2,   # timing only
+                      "behavior.epochs": None, "state.epochs": None, "critic.epochs": None})
     config = load_config(learner.get("config", "cpu"), overrides)
     spec = reference_tasks("halfcheetah_vel", 1)[0]
     ContinualTrainer(config, learner.get("method", "cugro"), out, final=True).run([scripted_dataset(spec, 600)])

@@ -33,8 +33,8 @@ learner:
   ros__parameters:
     method: cugro
     config: cpu
-    config_overrides: ["behavior.steps=600", "state.steps=500", "critic.steps=800", "replay.steps=10",
-                       "evaluation.episodes=3"]
+    config_overrides: ["behavior.epochs=null", "behavior.steps=600", "state.steps=500", "critic.steps=800",
+                       "replay.steps=10", "evaluation.episodes=3"]   # epochs=null: as pipeline_default.yaml
     checkpoint_dir: runs/continual/checkpoints
     dataset_roots: [runs/continual/datasets]
     sequence_length: 3

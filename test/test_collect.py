@@ -105,6 +105,19 @@ def test_profiles(tmp_path):
         load_profile("nope")
 
 
+def test_a_warmup_longer_than_the_run_is_refused(tmp_path):
+    """warmup_steps past steps would have no effect (every step a warm-up step): refused naming both, from a file
+    and from an override of the profile's steps (`cugro collect --steps`, the collector's steps_per_task)."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("steps: 100\nwarmup_steps: 200\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: warmup_steps=200 has no effect past steps=100"):
+        load_profile(bad)
+    with pytest.raises(ConfigError, match=r"^collection profile 'cpu' with steps=2000: warmup_steps=5000 has no effect "
+                                          r"past steps=2000.*set warmup_steps <= steps$"):
+        load_profile("cpu").replace(steps=2000)
+    assert load_profile("cpu").replace(steps=2000, warmup_steps=2000).warmup_steps == 2000   # all random: allowed
+
+
 def test_sac_families_and_parallel_jobs_match_in_process(tmp_path):
     specs = reference_tasks("hopper_vel", 2, horizon=40)
     config = _tiny(steps=90, warmup_steps=40, eval_episodes=1)

@@ -201,10 +201,11 @@ def test_resume_refuses_another_config_method_or_dataset(trained, datasets):
 
 
 def test_config_differences_ignores_steps_only_where_both_use_the_same_epochs():
-    a = load_config("test", {"behavior.epochs": 5.0, "behavior.steps": 7}).to_dict()
-    b = load_config("test", {"behavior.epochs": 5.0, "behavior.steps": 9}).to_dict()
+    # loading refuses a steps beside epochs, but a checkpoint written before that may hold one
+    a = load_config("test", {"behavior.epochs": 5.0}).to_dict()       # the file's behavior.steps (30) is moot
+    b = {**a, "behavior": {**a["behavior"], "steps": 9}}
     assert config_differences(a, b) == []                            # steps is moot under epochs
-    c = load_config("test", {"behavior.epochs": 6.0, "behavior.steps": 9}).to_dict()
+    c = {**b, "behavior": {**b["behavior"], "epochs": 6.0}}
     assert config_differences(a, c) == ["behavior.epochs", "behavior.steps"]
     d = load_config("test", {"critic.steps": 3}).to_dict()            # no epochs: steps counts
     assert config_differences(load_config("test").to_dict(), d) == ["critic.steps"]

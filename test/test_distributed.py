@@ -20,7 +20,7 @@ import pytest
 import torch
 
 from cugro_ros.core.cugro.checkpoint import read_manifest, read_weights
-from cugro_ros.core.cugro.config import ConfigError, load_config
+from cugro_ros.core.cugro.config import ConfigError, DistributedConfig, load_config
 from cugro_ros.core.cugro.datasets import load_sequence
 from cugro_ros.core.cugro.distributed import (
     DistContext,
@@ -99,8 +99,9 @@ def test_batch_plan_modes_and_lr_scaling():
     assert (p.global_batch, p.per_rank) == (256, 64) and math.isclose(p.lr, 4e-3)
     sq = load_config("test", {"distributed.batch_mode": "per_rank", "distributed.lr_scaling": "sqrt"}).distributed
     assert math.isclose(batch_plan(64, 1e-3, sq, 4).lr, 2e-3)
-    # in global mode the global batch does not change with the world size, so neither does the lr
-    lin = load_config("test", {"distributed.lr_scaling": "linear"}).distributed
+    # in global mode the global batch does not change with the world size, so neither does the lr (a config
+    # asking for it is refused: test_distributed_config_is_validated)
+    lin = DistributedConfig(batch_mode="global", lr_scaling="linear")
     assert batch_plan(64, 1e-3, lin, 4).lr == 1e-3
     check_batches(load_config("test"), 2)
     with pytest.raises(DistributedError, match="critic.pseudo_batch_size=5"):
@@ -112,6 +113,8 @@ def test_distributed_config_is_validated():
         load_config("test", {"distributed.batch_mode": "mine"})
     with pytest.raises(ConfigError, match="distributed.lr_scaling"):
         load_config("test", {"distributed.lr_scaling": "cubic"})
+    with pytest.raises(ConfigError, match=r"lr_scaling=linear has no effect: distributed.batch_mode=global"):
+        load_config("test", {"distributed.lr_scaling": "linear"})
     with pytest.raises(ConfigError, match="distributed.timeout_s"):
         load_config("test", {"distributed.timeout_s": 0})
 

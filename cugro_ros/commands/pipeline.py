@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from cugro_ros.ros.coordinator import run_pipeline
     from cugro_ros.ros.nodes.simulator import SimulatorConfig, build_sequence
     from cugro_ros.ros.undeclared import undeclared_in_profile
-    from cugro_ros.runs.pipeline_profile import ConfigError, load_profile, resolve_profile
+    from cugro_ros.runs.pipeline_profile import ConfigError, learner_config, load_profile, resolve_profile
     from cugro_ros.runs.topology import pipeline_namespace
 
     try:
@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
         unknown = undeclared_in_profile(profile)
         if unknown:   # refused before any node starts, every one named (each node would refuse its own)
             raise ConfigError("\n".join(unknown))
+        learner_config(profile)   # the learner node would refuse it at start-up: say why before anything starts
         if args.no_tensorboard:
             profile.settings = dataclasses.replace(profile.settings, tensorboard=False)
         sim = {k: v for k, v in profile.params("simulator").items() if k in SimulatorConfig.__dataclass_fields__}

@@ -80,13 +80,19 @@ class CollectConfig:
                 make_config(kind, getattr(self, kind), where=f"{where}: '{kind}'")
             except ValueError as exc:
                 raise ConfigError(str(exc)) from None
+        if self.warmup_steps > self.steps:   # the run would end inside the warm-up: the rest of it never happens
+            raise ConfigError(f"{where}: warmup_steps={self.warmup_steps} has no effect past steps={self.steps} (every "
+                              "step would be a uniform-random warm-up step, the agent never updated); set "
+                              "warmup_steps <= steps")
         return self
 
     def replace(self, **changes: Any) -> CollectConfig:
-        """A copy with `changes` (None values ignored), validated."""
-        data = asdict(self)
-        data.update({k: v for k, v in changes.items() if v is not None})
-        return CollectConfig(**data).validate()
+        """A copy with `changes` (None values ignored), validated; a refusal names the profile and the changes."""
+        given = {k: v for k, v in changes.items() if v is not None}
+        data = {**asdict(self), **given}
+        where = f"collection profile '{self.name}'" + (" with " + ", ".join(f"{k}={v}" for k, v in given.items())
+                                                       if given else "")
+        return CollectConfig(**data).validate(where)
 
     def agent_setup(self, family: str):
         """(agent kind, hyperparameter dataclass) for a task of `family`."""

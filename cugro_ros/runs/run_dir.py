@@ -98,7 +98,7 @@ def stored_run(run_dir: str | Path) -> tuple[str, dict[str, Any]] | None:
         raise CheckpointError(f"{where}: manifest has no method/config ({exc})") from None
     # As this version reads it: a section added since it was written has its default (what it was trained with)
     try:
-        return method, CuGROConfig.from_dict(stored, f"{where}/manifest.json config").to_dict()
+        return method, CuGROConfig.from_record(stored, f"{where}/manifest.json config").to_dict()
     except ValueError as exc:
         raise CheckpointError(str(exc)) from None
 

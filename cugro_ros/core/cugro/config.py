@@ -4,6 +4,8 @@ Profiles live in `config/learner_<name>.yaml` (`test`, `cpu`, `paper`); `load_co
 resolves a profile name, `load_config("my.yaml")` a path. Every key of a YAML file must name a
 field below: an unknown key, a wrong type or an out-of-range value raises `ConfigError` with the
 file and the dotted key (`critic.hidden_dim`), so a typo never silently falls back to a default.
+A key that another key overrides (`behavior.steps` beside `behavior.epochs`, `one_pass.*` with the model
+off) is refused the same way, naming both keys and where each was set (`ineffective_keys`).
 
 Paper values (the seed's Tables 5 and 6) are noted next to each field; `config/learner_paper.yaml`
 sets them all.
@@ -14,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -60,7 +63,7 @@ class GenerativeConfig:
     lr: float = 1e-4             # paper: Adam 1e-4
     batch_size: int = 4096       # paper: 4096
     steps: int = 1000            # gradient steps per task when `epochs` is null
-    epochs: float | None = None  # paper: 600 passes over real + pseudo data (overrides `steps`)
+    epochs: float | None = None  # paper: 600 passes over real + pseudo data (then `steps` may not be set)
     grad_clip: float = 1.0       # reference clips the gradient norm at 1.0; 0 = off
     # ours (not in the paper or the reference code): the phase ends with an exponential moving average
     # of the weights, w_ema <- ema * w_ema + (1 - ema) * w after each step, started from the phase's
@@ -225,13 +228,34 @@ class CuGROConfig:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "<dict>") -> CuGROConfig:
+    def from_dict(cls, data: Any, source: str = "<dict>", given: Mapping[str, str] | None = None,
+                  base: Mapping[str, str] | None = None) -> CuGROConfig:
+        """Build and validate. `given`: the dotted keys this source sets, each with where (a file, "override"),
+        judged by `ineffective_keys` (None: the keys of `data` whose value differs from the default); `base`:
+        the keys set by what `given` is applied on top of (named in a refusal)."""
         config = build_dataclass(cls, data, source)
         validate(config, source)
+        if given is None:
+            given = dict.fromkeys(_changed_keys(config, data), source)
+        ineffective_keys(config, given, base)
         return config
 
+    @classmethod
+    def from_record(cls, data: Any, source: str) -> CuGROConfig:
+        """A stored config (a checkpoint's manifest): what a run trained with, not a setting, so its keys are not
+        judged for effect (a checkpoint written before `ineffective_keys` existed still loads)."""
+        return cls.from_dict(data, source, given={})
+
     def replace(self, **overrides: Any) -> CuGROConfig:
-        """A copy with dotted-key overrides, e.g. `replace(**{"critic.steps": 10})`; validated."""
+        """A copy with dotted-key overrides, e.g. `replace(**{"critic.steps": 10})`; validated, and a key whose
+        value it changes is refused where another key overrides it."""
+        current = _flat(self.to_dict())
+        changed = {key: "override" for key, value in overrides.items() if current.get(key, _UNSET) != value}
+        return self.overridden(overrides, changed)
+
+    def overridden(self, overrides: Mapping[str, Any], given: Mapping[str, str],
+                   base: Mapping[str, str] | None = None) -> CuGROConfig:
+        """A copy with dotted-key `overrides`; `given` and `base` as in `from_dict`."""
         data = self.to_dict()
         for key, value in overrides.items():
             node = data
@@ -243,7 +267,7 @@ class CuGROConfig:
             if parts[-1] not in node:
                 raise ConfigError(f"override: unknown key '{key}'")
             node[parts[-1]] = value
-        return CuGROConfig.from_dict(data, "override")
+        return CuGROConfig.from_dict(data, "override", given, base)
 
 
 # --------------------------------------------------------------------------------------------
@@ -282,11 +306,7 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
         _check(g.grad_clip >= 0, source, f"{name}.grad_clip", "must be >= 0 (0 = off)")
         _check(0 <= g.ema < 1, source, f"{name}.ema", "must be in [0, 1) (0 = off)")
         _check(g.newest_first_epochs >= 0, source, f"{name}.newest_first_epochs", "must be >= 0 (0 = off)")
-    _check(c.state.newest_first_epochs == 0, source, "state.newest_first_epochs", "is a behavior-model option")
     _check(0 <= c.behavior.condition_dropout < 1, source, "behavior.condition_dropout", "must be in [0, 1) (0 = off)")
-    _check(c.state.condition_dropout == 0, source, "state.condition_dropout", "is a behavior-model option")
-    _check(not c.state.task_conditioned, source, "state.task_conditioned",
-           "is a behavior-model option (the state model is always conditioned on the task)")
     k = c.critic
     _check(k.hidden_dim >= 1, source, "critic.hidden_dim", "must be >= 1")
     _check(k.num_layers >= 1, source, "critic.num_layers", "must be >= 1")
@@ -358,11 +378,123 @@ def validate(c: CuGROConfig, source: str = "config") -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# Keys that another key overrides
+
+_UNSET = object()
+
+
+@dataclass(frozen=True)
+class MootKey:
+    """`key` has no effect while `when(config)` holds, because of `by` (None: on this model, ever); a value
+    equal to `off` asks for nothing and is accepted."""
+
+    key: str
+    by: str | None
+    when: Callable[[CuGROConfig], bool]
+    why: str          # what `by` does instead, and what to change to use `key`
+    off: Any = _UNSET
+
+
+def _always(c: CuGROConfig) -> bool:
+    return True
+
+
+def _moot_keys() -> tuple[MootKey, ...]:
+    # One-pass first: with the model off its steps/epochs pair is moot whichever sizes the phase.
+    one_pass = tuple(MootKey(f"one_pass.{f.name}", "one_pass.enabled", lambda c: not c.one_pass.enabled,
+                             "trains no one-pass model; set one_pass.enabled=true to train it")
+                     for f in dataclasses.fields(OnePassConfig) if f.name != "enabled")
+    steps = tuple(MootKey(f"{name}.steps", f"{name}.epochs", lambda c, n=name: getattr(c, n).epochs is not None,
+                          f"sizes the phase; set {name}.epochs=null to use steps")
+                  for name in ("behavior", "state", "critic", "one_pass"))
+    model_options = (
+        MootKey("state.newest_first_epochs", None, _always, "it is a behavior-model option", 0.0),
+        MootKey("state.condition_dropout", None, _always, "it is a behavior-model option", 0.0),
+        MootKey("state.task_conditioned", None, _always,
+                "it is a behavior-model option (the state model is always conditioned on the task)", False),
+        MootKey("behavior.train_on_final_task", None, _always,
+                "it is a state-model option (the behavior model is trained on every task)", True),
+    )
+    relations = (
+        MootKey("behavior.condition_dropout", "behavior.task_conditioned", lambda c: not c.behavior.task_conditioned,
+                "learns mu(a | s), which has no task one-hot to drop; set behavior.task_conditioned=true to use it",
+                0.0),
+        MootKey("critic.pseudo_batch_size", "critic.distill_lambda", lambda c: c.critic.distill_lambda == 0,
+                "trains the critic on no distillation pairs; set critic.distill_lambda > 0 to use them", None),
+        MootKey("distributed.lr_scaling", "distributed.batch_mode", lambda c: c.distributed.batch_mode == "global",
+                "keeps every batch_size the global batch, so the learning rate never scales; set "
+                "distributed.batch_mode=per_rank to scale it", "none"),
+    ) + tuple(MootKey(f"acting.{name}", "acting.candidates",
+                      lambda c: c.acting.candidates == "iqn" and c.critic.value_iterations == 1,
+                      "draws the candidates in one pass of the one-pass model, no ODE (and critic.value_iterations=1 "
+                      "plans no state values with it); set acting.candidates=diffusion to use it")
+              for name in ("steps", "solver"))
+    return one_pass + steps + model_options + relations
+
+
+MOOT_KEYS = _moot_keys()
+
+
+def ineffective_keys(config: CuGROConfig, given: Mapping[str, str], base: Mapping[str, str] | None = None) -> None:
+    """Refuse a key that `given` sets (dotted key -> where: a file, "override") while another key overrides
+    it: ConfigError naming both keys, their values and where each was set. A key set only in `base` (what
+    `given` is applied on top of) is not judged again, so a later source may supersede it: an override
+    `behavior.epochs=200` over a file's `behavior.steps` sizes the phase as it says, but an override
+    `behavior.steps=2500` over a file's `behavior.epochs` is refused unless it also sets `behavior.epochs=null`."""
+    base = base or {}
+    values = _flat(config.to_dict())
+    for moot in MOOT_KEYS:
+        if moot.key not in given or values[moot.key] == moot.off or not moot.when(config):
+            continue
+        setting = f"{moot.key}={_show(values[moot.key])}"
+        if moot.by is None:
+            raise ConfigError(f"{given[moot.key]}: {setting} has no effect: {moot.why}")
+        origin = given.get(moot.by) or base.get(moot.by) or _default_origin(config, moot.by, values[moot.by])
+        raise ConfigError(f"{given[moot.key]}: {setting} has no effect: {moot.by}={_show(values[moot.by])} "
+                          f"({origin}) {moot.why}")
+
+
+def _default_origin(config: CuGROConfig, key: str, value: Any) -> str:
+    if _flat(CuGROConfig().to_dict())[key] == value:
+        return "the default"
+    return f"profile '{config.profile}'" if config.profile else "the base config"
+
+
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested mapping as dotted leaf keys: {"critic": {"steps": 5}} -> {"critic.steps": 5}."""
+    if not isinstance(data, dict):
+        return {prefix: data} if prefix else {}
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        out.update(_flat(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def _changed_keys(config: CuGROConfig, data: Any) -> list[str]:
+    """The dotted keys of `data` whose value in `config` differs from the default (a full dict, e.g.
+    `to_dict()`, names every key: only a changed one was chosen)."""
+    values, defaults = _flat(config.to_dict()), _flat(CuGROConfig().to_dict())
+    return [key for key in _flat(data) if key in values and values[key] != defaults[key]]
+
+
+def _show(value: Any) -> str:
+    """A value as YAML writes it: null, true, 120, 0.0003, iqn."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+# --------------------------------------------------------------------------------------------
 # Files and profiles
 
 
 def load_config(name_or_path: str | os.PathLike = "cpu", overrides: dict[str, Any] | None = None) -> CuGROConfig:
-    """Load a profile or YAML file; `overrides` are dotted keys applied after loading."""
+    """Load a profile or YAML file; `overrides` are dotted keys applied after loading. A key the file or the
+    overrides set that another key overrides is refused (`ineffective_keys`)."""
     import yaml
 
     path = find_profile("learner", name_or_path)
@@ -373,8 +505,11 @@ def load_config(name_or_path: str | os.PathLike = "cpu", overrides: dict[str, An
     if isinstance(data, dict):
         data = dict(data)
         data.setdefault("profile", path.stem.removeprefix("learner_"))
-    config = CuGROConfig.from_dict(data, str(path))
-    return config.replace(**overrides) if overrides else config
+    written = dict.fromkeys(_flat(data), str(path))     # every key the file writes, default values included
+    config = CuGROConfig.from_dict(data, str(path), written)
+    if not overrides:
+        return config
+    return config.overridden(overrides, dict.fromkeys(overrides, "override"), written)
 
 
 def parse_override(text: str) -> tuple[str, Any]:

@@ -68,7 +68,7 @@ class LearnerCheckpoint:
         """
         manifest = read_manifest(path)
         try:
-            stored = CuGROConfig.from_dict(manifest["config"], f"{path}/manifest.json config")
+            stored = CuGROConfig.from_record(manifest["config"], f"{path}/manifest.json config")
             learner = cls(config or stored, manifest["method"], log)
             learner.records.extend(TaskRecord.from_dict(t) for t in manifest["tasks"])
             learner.frame = PolicyFrame.from_dict(manifest["frame"], learner.records)

@@ -54,7 +54,7 @@ class CuGROPolicy:
             device = stored.get("device", "cpu")
             if device.startswith("cuda") and not torch.cuda.is_available():
                 device = "cpu"
-        config = CuGROConfig.from_dict({**stored, "device": device}, f"{path}/manifest.json config")
+        config = CuGROConfig.from_record({**stored, "device": device}, f"{path}/manifest.json config")
         learner, progress = CuGROLearner.from_checkpoint(path, config=config, load_state_model=False)
         if progress is not None:
             raise ValueError(f"checkpoint {path} is a phase checkpoint of an unfinished task; "

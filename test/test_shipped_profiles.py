@@ -1,0 +1,64 @@
+"""Every shipped profile (config/learner_*, collect_*, pipeline_*.yaml) loads as its users build it, with no key
+that another key overrides, and the pipeline profiles' learner budgets are the ones their descriptions state."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from cugro_ros.core.cugro.config import load_config
+from cugro_ros.core.cugro.loops import steps_for
+from cugro_ros.core.cugro.methods import get_method
+from cugro_ros.runs.collect import load_profile as load_collect_profile
+from cugro_ros.runs.learner_setup import LearnerParams, check_params
+from cugro_ros.runs.pipeline_profile import learner_config
+from cugro_ros.runs.pipeline_profile import load_profile as load_pipeline_profile
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def _shipped(kind: str) -> list[Path]:
+    paths = sorted(CONFIG.glob(f"{kind}_*.yaml"))
+    assert paths, f"no config/{kind}_*.yaml"
+    return paths
+
+
+@pytest.mark.parametrize("path", _shipped("learner"), ids=lambda p: p.stem)
+def test_every_learner_profile_loads(path):
+    assert load_config(path).profile == path.stem.removeprefix("learner_")
+
+
+@pytest.mark.parametrize("path", _shipped("collect"), ids=lambda p: p.stem)
+def test_every_collection_profile_loads(path):
+    config = load_collect_profile(path)
+    assert config.warmup_steps <= config.steps
+
+
+def _fields(cls, params: dict) -> dict:
+    names = {f.name for f in dataclasses.fields(cls)}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in params.items() if k in names}
+
+
+@pytest.mark.parametrize("path", _shipped("pipeline"), ids=lambda p: p.stem)
+def test_every_pipeline_profile_loads_with_its_learner_and_collector_settings(path, tmp_path):
+    profile = load_pipeline_profile(path)
+    learner = profile.params("learner")
+    # as the learner node builds it (its config profile, its overrides on top, its method's settings) and as
+    # `cugro pipeline` checks it before any node starts
+    setup = check_params(LearnerParams(**{**_fields(LearnerParams, learner), "checkpoint_dir": str(tmp_path)}))
+    assert setup["config"] == get_method(setup["method"]).configure(learner_config(profile))
+    collector = pytest.importorskip("cugro_ros.ros.nodes.collector")   # the node's resolution (needs rclpy)
+    config = collector.resolve_config(collector.CollectorParams(**_fields(collector.CollectorParams,
+                                                                          profile.params("collector"))))
+    assert config.warmup_steps <= config.steps
+
+
+@pytest.mark.parametrize(("name", "budget"), [("default", (2500, 2000, 2000)), ("quick", (600, 500, 800))])
+def test_the_pipeline_budgets_are_the_steps_in_effect(name, budget):
+    """docs/pipeline.md's behavior/state/critic steps: with epochs null the steps size each phase whatever the
+    rows (the `cpu` profile's behavior.epochs would otherwise, 7,032 steps on a 5k-row task 2)."""
+    c = learner_config(load_pipeline_profile(CONFIG / f"pipeline_{name}.yaml"))
+    phases = (c.behavior, c.state, c.critic)
+    assert tuple(steps_for(p.steps, p.epochs, 15_000, p.batch_size) for p in phases) == budget
