@@ -137,8 +137,8 @@ def _pipeline_profile(tmp_path: pathlib.Path, **simulator: object) -> pathlib.Pa
     return path
 
 
-def _run_pipeline(tmp_path: pathlib.Path, profile: pathlib.Path, site: pathlib.Path | None = None):
-    result = _cugro("pipeline", "--config", profile.name, "--out", "run", cwd=tmp_path, site=site, timeout=400)
+def _run_pipeline(tmp_path: pathlib.Path, *args: str, site: pathlib.Path | None = None):
+    result = _cugro("pipeline", *args, "--out", "run", cwd=tmp_path, site=site, timeout=400)
     _ok(result)
     out = tmp_path / "run"
     datasets = [read_dataset(f) for f in sorted((out / "datasets").glob("*.mcap"))]
@@ -154,20 +154,23 @@ def _run_pipeline(tmp_path: pathlib.Path, profile: pathlib.Path, site: pathlib.P
 @pytest.mark.skipif(not INSTALLED, reason="run scripts/setup.sh (colcon build) first")
 def test_a_gymnasium_env_named_only_in_a_task_file_runs_through_the_pipeline(tmp_path):
     (tmp_path / "pendulum.yaml").write_text(
-        "family: {name: my_pendulum, env_id: Pendulum-v1}\nhorizon: 40\n"
+        "family: {name: my_pendulum, env_id: Pendulum-v1}\nhorizon: 30\n"
         "tasks:\n  - params: {g: 9.81}\n  - params: {g: 5.0}\n")
-    # relative to the working directory, as a user's own file is; the simulator's horizon defers to the file
-    profile = _pipeline_profile(tmp_path, task_file="pendulum.yaml", horizon=0)
-    datasets, _ = _run_pipeline(tmp_path, profile)
+    # the shipped profile by name, the file relative to the working directory, as a user runs it
+    datasets, _ = _run_pipeline(tmp_path, "--config", "test", "--task-file", "pendulum.yaml")
     assert [d.spec.definition for d in datasets] == [{"name": "my_pendulum", "env_id": "Pendulum-v1"}] * 2
     assert [d.spec.params["g"] for d in datasets] == [9.81, 5.0] and datasets[0].obs.shape[1] == 3
+    assert [d.spec.horizon for d in datasets] == [30, 30]                 # the file's, not the profile's (40)
+    params = yaml.safe_load((tmp_path / "run" / "params.yaml").read_text())
+    assert params["simulator"]["ros__parameters"]["task_file"] == str(tmp_path / "pendulum.yaml")
+    assert "family" not in params["simulator"]["ros__parameters"]
 
 
 @pytest.mark.skipif(not INSTALLED, reason="run scripts/setup.sh (colcon build) first")
 def test_a_packages_family_named_by_the_simulators_family_parameter_runs_through_the_pipeline(
         family_package, tmp_path):
     profile = _pipeline_profile(tmp_path, family="heavy_pendulum")
-    datasets, _ = _run_pipeline(tmp_path, profile, site=family_package)
+    datasets, _ = _run_pipeline(tmp_path, "--config", profile.name, site=family_package)
     assert [d.spec.params for d in datasets] == [{"g": 9.81, "mass": 1.0}, {"g": 4.0, "mass": 1.5}]
     for d in datasets:
         _assert_package_reward(d)

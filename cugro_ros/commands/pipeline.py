@@ -19,6 +19,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=output_dir, default=None,
                         help="run directory (datasets/, checkpoints/, logs/, results.json, PNGs); default: the "
                         "profile's pipeline.out_dir/<timestamp>. An existing run directory is refused.")
+    parser.add_argument("--task-file", metavar="FILE",
+                        help="run this task file's tasks instead of the profile's sequence (any family, one defined "
+                        "in the file included): both simulators get it (with its own horizon), the collector and "
+                        "the learner its number of tasks; the nodes read the edited profile from RUN/params.yaml")
     parser.add_argument("--namespace", default="",
                         help="run every node (and the coordinator) under this ROS namespace, e.g. robot1: "
                         "/robot1/simulator, /robot1/dataset, /robot1/clock, ...; pipelines in different namespaces "
@@ -40,10 +44,18 @@ def run(args: argparse.Namespace) -> int:
 
     env = isolate_ros_env()   # before rclpy: loopback discovery, a ROS domain of our own (children inherit it)
 
+    from cugro_ros.core.task_sequence import load_task_file
+    from cugro_ros.core.tasks import TaskSpecError
     from cugro_ros.ros.coordinator import run_pipeline
     from cugro_ros.ros.nodes.simulator import SimulatorConfig, build_sequence
     from cugro_ros.ros.undeclared import undeclared_in_profile
-    from cugro_ros.runs.pipeline_profile import ConfigError, learner_config, load_profile, resolve_profile
+    from cugro_ros.runs.pipeline_profile import (
+        ConfigError,
+        learner_config,
+        load_profile,
+        resolve_profile,
+        with_task_file,
+    )
     from cugro_ros.runs.topology import pipeline_namespace
 
     try:
@@ -53,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         profile = load_profile(resolve_profile(args.config))
+        if args.task_file:
+            profile = with_task_file(profile, args.task_file, len(load_task_file(args.task_file)))
         unknown = undeclared_in_profile(profile)
         if unknown:   # refused before any node starts, every one named (each node would refuse its own)
             raise ConfigError("\n".join(unknown))
@@ -61,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             profile.settings = dataclasses.replace(profile.settings, tensorboard=False)
         sim = {k: v for k, v in profile.params("simulator").items() if k in SimulatorConfig.__dataclass_fields__}
         tasks = build_sequence(SimulatorConfig(**sim))
-    except (ConfigError, TypeError) as exc:
+    except (ConfigError, TaskSpecError, TypeError) as exc:
         print("\n".join(f"cugro pipeline: {line}" for line in str(exc).splitlines()), file=sys.stderr)
         return 2
     collector = profile.params("collector")

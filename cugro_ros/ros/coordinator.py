@@ -76,11 +76,12 @@ class Interrupted(Exception):
 
 def params_file(profile: PipelineProfile, run: Path, namespace: str = "") -> Path:
     """The parameter file the nodes get: the profile itself, or in a namespace RUN/params.yaml (its sections
-    under the namespace, as launch's `namespace` argument writes it too)."""
-    if not pipeline_namespace(namespace):
+    under the namespace, as launch's `namespace` argument writes it too; or the edited profile, e.g. `--task-file`)."""
+    if not pipeline_namespace(namespace) and not profile.edited:
         return profile.path
     path = run / "params.yaml"
-    path.write_text(yaml.safe_dump(namespaced_parameters(profile.data, namespace), sort_keys=False))
+    data = namespaced_parameters(profile.data, namespace) if pipeline_namespace(namespace) else profile.data
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
 

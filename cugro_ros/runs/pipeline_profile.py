@@ -53,6 +53,7 @@ class PipelineProfile:
     path: Path
     data: dict[str, Any]
     settings: PipelineSettings = field(default_factory=PipelineSettings)
+    edited: bool = False          # `data` differs from the file: the nodes get a copy (coordinator.params_file)
 
     @property
     def name(self) -> str:
@@ -115,6 +116,28 @@ def learner_config(profile: PipelineProfile):
         return load_config(params.get("config", LearnerParams.config), overrides)
     except ConfigError as exc:
         raise ConfigError(f"{profile.path}: learner config/config_overrides: {exc}") from None
+
+
+def with_task_file(profile: PipelineProfile, task_file: str | os.PathLike, num_tasks: int) -> PipelineProfile:
+    """The profile running `task_file`'s `num_tasks` tasks: both simulators' task sequence is the file (its
+    own horizon; the profile's family, num_tasks, sample_seed and horizon are dropped, not left beside it),
+    the collector stops after the file's tasks and the learner knows the sequence's length."""
+    data = yaml.safe_load(yaml.safe_dump(profile.data))   # a deep copy
+    for node in ("simulator", "eval_simulator"):
+        params = _node_params(data, node)
+        for key in SEQUENCE_KEYS:
+            params.pop(key, None)
+        params["task_file"] = str(Path(task_file).resolve())
+    _node_params(data, "collector")["max_tasks"] = num_tasks
+    _node_params(data, "learner")["sequence_length"] = num_tasks
+    return PipelineProfile(profile.path, data, profile.settings, edited=True)
+
+
+def _node_params(data: dict[str, Any], node: str) -> dict[str, Any]:
+    section: Any = data
+    for key in NODE_SECTIONS[node]:
+        section = section[key]
+    return section["ros__parameters"]
 
 
 # --------------------------------------------------------------------------------------------
