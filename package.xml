@@ -22,6 +22,10 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- the standard messages of a robot's topics (ros/standard_io.py, a node's io_mapping) -->
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <!-- launch/continual.launch.py -->
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
@@ -45,6 +49,9 @@
          lz4        - no python3-lz4 key (base.yaml's lz4 / liblz4-dev are the C library only)
          tensorboard - no python3-tensorboard key (only python3-tensorboardX-pip, another package);
                       the event-file writer behind torch.utils.tensorboard (core/metrics.py)
+         rosbags    - no python3-rosbags key; reads rosbag2 bags for `cugro dataset import` and holds
+                      the Jazzy message definitions a mapping file is checked against (core/bridge/);
+                      the tests also use it as an independent reader and writer of MCAP files
        Not imported here but needed by gymnasium's Box2D environments (LunarLanderContinuous):
        Box2D (no python3 key) and pygame (requirements.txt). -->
   <!-- Optional, so not declared: the Minari export of `cugro dataset export` imports minari and
@@ -63,7 +70,7 @@
   <test_depend>ros2service</test_depend>
   <test_depend>ros2topic</test_depend>
   <!-- The other test and lint tools come from pip, pinned in requirements-dev.txt; rosdistro has no
-       key for them: rosbags and mcap_ros2 (mcap-ros2-support, imported by test/test_mcap_dataset.py),
+       key for them: mcap_ros2 (mcap-ros2-support, imported by test/test_mcap_dataset.py),
        ruff (test/test_lint.py), import-linter (test/test_layers.py). colcon-common-extensions, also
        in requirements-dev.txt, builds the package (scripts/setup.sh); like every package, this one
        does not declare colcon itself. -->

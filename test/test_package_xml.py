@@ -34,6 +34,9 @@ ROSDEP_KEYS: dict[str, str] = {
     "std_srvs": "std_srvs",
     "diagnostic_msgs": "diagnostic_msgs",
     "rosgraph_msgs": "rosgraph_msgs",
+    "geometry_msgs": "geometry_msgs",
+    "nav_msgs": "nav_msgs",
+    "sensor_msgs": "sensor_msgs",
     "ament_index_python": "ament_index_python",
     "launch": "launch",
     "launch_ros": "launch_ros",
@@ -64,9 +67,9 @@ PIP_ONLY: dict[str, str] = {
     "zstandard": "zstandard",
     "lz4": "lz4",
     "tensorboard": "tensorboard",   # imported through torch.utils.tensorboard (core/metrics.py); tests read it
+    "rosbags": "rosbags",           # core/bridge: reading bags, the message definitions a mapping is checked against
 }
 TEST_PIP_ONLY: dict[str, str] = {
-    "rosbags": "rosbags",
     "mcap_ros2": "mcap-ros2-support",
 }
 # Optional dependencies: modules imported only under `try: ... except ImportError` (the feature that needs
@@ -81,7 +84,7 @@ ALLOWED_UNUSED: dict[str, str] = {}
 
 EXEC_TAGS = ("depend", "exec_depend")
 TEST_TAGS = ("depend", "exec_depend", "test_depend")
-DEV_ONLY = ("pytest", "ruff", "import-linter", "colcon-common-extensions", "rosbags", "mcap-ros2-support")
+DEV_ONLY = ("pytest", "ruff", "import-linter", "colcon-common-extensions", "mcap-ros2-support")
 
 
 def _catches_import_error(handler: ast.ExceptHandler) -> bool:

@@ -1,4 +1,4 @@
-"""`cugro dataset info|recover|export`: inspect, repair and convert MCAP dataset files."""
+"""`cugro dataset info|recover|export|import`: inspect, repair, convert and import MCAP dataset files."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import math
 import sys
 
 NAME = "dataset"
-HELP = "inspect (info), finish a killed recording (recover) or convert (export) MCAP dataset files"
+HELP = ("inspect (info), finish a killed recording (recover), convert (export) MCAP dataset files, or make one from "
+        "a robot's bag (import)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +35,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           "(e.g. cugro/halfcheetah_vel-task000-v0)")
     exp.add_argument("--minari-root", metavar="DIR",
                      help="minari: the datasets root (default: $MINARI_DATASETS_PATH, else ~/.minari/datasets)")
+    imp = sub.add_parser("import", help="a bag of a robot's standard topics (rosbag2 directory or .mcap) -> one "
+                                        "dataset file, through a mapping file (docs/mapping.md)")
+    imp.add_argument("bag", metavar="BAG", help="a rosbag2 bag directory or an .mcap file")
+    imp.add_argument("--mapping", required=True, metavar="M", help="the mapping file (topics, fields, alignment)")
+    imp.add_argument("--task-file", required=True, metavar="T",
+                     help="a task file with one task; its dims must equal the mapping's (a robot family: "
+                          "observation_size, action_low, action_high)")
+    imp.add_argument("--out", required=True, metavar="FILE", help="the dataset file to write")
+    imp.add_argument("--behavior-return", type=float, metavar="X",
+                     help="the behaviour's return to record (default: the mean episode return of the data)")
+    imp.add_argument("--random-return", type=float, metavar="X",
+                     help="a uniform-random policy's return, if known (default: unknown; normalised scores read n/a)")
+    imp.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    imp.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,8 +59,15 @@ def run(args: argparse.Namespace) -> int:
         from cugro_ros.core.data.minari_export import MinariExportError
 
         errors = (*errors, MinariExportError)
+    if args.action == "import":
+        from cugro_ros.core.bridge.bag_import import BagImportError
+        from cugro_ros.core.bridge.mapping import MappingError
+        from cugro_ros.core.bridge.reward import RewardFunctionError
+        from cugro_ros.core.families.params import TaskSpecError
+
+        errors = (*errors, BagImportError, MappingError, RewardFunctionError, TaskSpecError)
     try:
-        return {"info": _info, "recover": _recover, "export": _export}[args.action](args)
+        return {"info": _info, "recover": _recover, "export": _export, "import": _import}[args.action](args)
     except errors as exc:
         print(f"cugro dataset {args.action}: {exc}", file=sys.stderr)
         return 1
@@ -143,4 +165,42 @@ def _export_minari(args: argparse.Namespace) -> int:
     print(f"{result.path}: Minari dataset {result.dataset_id}: {result.transitions} transitions in "
           f"{result.episodes} episodes of {ds.spec.describe()} from {len(args.files)} file(s)"
           f"{f', {len(result.warnings)} incomplete episode(s) marked truncated' if result.warnings else ''}")
+    return 0
+
+
+def _import(args: argparse.Namespace) -> int:
+    from cugro_ros.core.bridge.bag_import import import_bag
+    from cugro_ros.core.bridge.mapping import load_mapping
+    from cugro_ros.core.families.params import TaskSpecError
+    from cugro_ros.core.task_sequence import load_task_file
+
+    mapping = load_mapping(args.mapping)
+    specs = load_task_file(args.task_file)
+    if len(specs) != 1:
+        raise TaskSpecError(f"task file '{args.task_file}' has {len(specs)} tasks; a bag is imported as one task's "
+                            "dataset: give a task file with one task")
+    report = import_bag(args.bag, mapping, specs[0], args.out, behavior_return=args.behavior_return,
+                        random_return=args.random_return, overwrite=args.force)
+    if args.json:
+        print(json.dumps(report, sort_keys=True, default=str))
+        return 0
+    dropped = {k: v for k, v in report["dropped"].items() if v}
+    print(f"{report['out']}: {report['transitions']} transitions in {report['episodes']} episodes of "
+          f"{specs[0].describe()} from {report['bag']}")
+    for topic, n in report["messages"].items():
+        extra = [f"{report[key][topic]} {word}" for key, word in (("bad_messages", "bad"), ("late_messages", "late"))
+                 if report[key][topic]]
+        print(f"  read          {topic} {n} messages" + (f" ({', '.join(extra)})" if extra else ""))
+    print(f"  steps         {report['steps']} actions, {report['transitions']} kept, "
+          f"{sum(dropped.values())} dropped" + (f" ({', '.join(f'{k} {v}' for k, v in dropped.items())})"
+                                                 if dropped else ""))
+    print(f"  gaps          {report['gaps']} (actions more than {report['max_gap_s']:g} s apart)")
+    if report["episode_ends"] or report["episode_ends_unattached"]:
+        print(f"  episode ends  {report['episode_ends']} ending a step, {report['episode_ends_unattached']} with no "
+              "step to end")
+    print(f"  returns       behavior {_fmt(report['behavior_return'])}  random {_fmt(report['random_return'])}"
+          + ("" if args.random_return is not None else " (unknown: --random-return sets it)"))
+    if report["actions_outside_bounds"]:
+        print(f"cugro dataset import: warning: {report['actions_outside_bounds']} actions lie outside the task's "
+              "action bounds (action_low/action_high)", file=sys.stderr)
     return 0
