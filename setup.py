@@ -28,6 +28,7 @@ setup(
             "recorder = cugro_ros.ros.executables:recorder",
             "learner = cugro_ros.ros.executables:learner",
             "policy = cugro_ros.ros.executables:policy",
+            "robot_recorder = cugro_ros.ros.executables:robot_recorder",
             "cugro = cugro_ros.cli:main",
         ],
     },

@@ -31,6 +31,7 @@ from cugro_ros.core.tasks import reference_tasks
 from cugro_ros.runs.topology import NODES
 
 SKIPPED_DIRS = ("experiments", "results")       # generated reports, not instructions
+GUIDES = ("docs/your-environment.md", "docs/your-robot.md")   # followed literally by test_guides.py
 INLINE_PAGES = ("docs/interfaces.md", "docs/scale-out.md")
 INLINE = re.compile(r"`(ros2 (?:topic pub|service call|param set) [^`]*)`")
 # The node names `ros2 launch cugro_ros continual.launch.py` starts (as test/test_launch_file.py names them).
@@ -91,7 +92,7 @@ def extract(page: str) -> dict[str, str]:
 def pages() -> list[str]:
     docs = [p for p in sorted((ROOT / "docs").rglob("*.md"))
             if not any(part in SKIPPED_DIRS for part in p.relative_to(ROOT / "docs").parts[:-1])]
-    return ["README.md", *(str(p.relative_to(ROOT)) for p in docs)]
+    return ["README.md", *(str(p.relative_to(ROOT)) for p in docs if str(p.relative_to(ROOT)) not in GUIDES)]
 
 
 class Page:

@@ -25,6 +25,8 @@ from cugro_ros.core.tasks import reference_tasks
 
 pytestmark = requires_ros2
 NODE_EXECUTABLES = ("simulator", "collector", "recorder", "learner", "policy")
+# Executables that need a robot's files to start (docs/your-robot.md runs them: test/test_guides.py).
+ROBOT_EXECUTABLES = ("robot_recorder",)
 # The services every node has from rclcpp/rclpy (parameters, type descriptions): not the node's own.
 STANDARD_SERVICES = re.compile(r"/(describe_parameters|get_parameter_types|get_parameters|list_parameters|"
                                r"set_parameters|set_parameters_atomically|get_type_description)$")
@@ -69,7 +71,8 @@ def stop_cleanly(cmd: Command, limit_s: float = 2.0) -> None:
 
 def test_ros2_pkg_and_run_start_every_executable_and_ctrl_c_stops_it(tmp_path):
     listed = ros2("pkg", "executables", "cugro_ros").stdout.split("\n")
-    assert sorted(line.split()[1] for line in listed if line.strip()) == sorted([*NODE_EXECUTABLES, "cugro"])
+    assert sorted(line.split()[1] for line in listed if line.strip()) == \
+        sorted([*NODE_EXECUTABLES, *ROBOT_EXECUTABLES, "cugro"])
     usage = ros2("run", "cugro_ros", "cugro", "--help", cwd=tmp_path).stdout
     assert "usage: cugro" in usage and "collect" in usage
     (tmp_path / "fresh").mkdir()
@@ -205,7 +208,7 @@ def test_simulator_rate_params_and_services(tmp_path):
 # A misspelt key per node and the name it was meant to be.
 MISSPELT = {"simulator": ("horizn", "horizon", "50"), "collector": ("profle", "profile", "test"),
             "recorder": ("output_dri", "output_dir", "datasets"), "learner": ("checkpoint_dri", "checkpoint_dir", "c"),
-            "policy": ("task_indx", "task_index", "0")}
+            "policy": ("task_indx", "task_index", "0"), "robot_recorder": ("io_mapingg", "io_mapping", "robot.yaml")}
 
 
 def test_a_misspelt_parameter_is_refused_at_start_up_with_the_name_meant(tmp_path):
@@ -224,6 +227,7 @@ def test_a_misspelt_parameter_is_refused_at_start_up_with_the_name_meant(tmp_pat
         assert done.returncode == code and len(err) == 1, f"{exe}: exit {done.returncode}\n{done.stdout}{done.stderr}"
         assert err[0].startswith(f"{exe}: invalid ") and f": node /{exe}: " in err[0], err[0]
         assert f"unknown parameter '{wrong}' (from --params-file {params.name}); did you mean '{meant}'?" in err[0]
-        assert "unknown parameter 'sed' (from -p); did you mean 'seed'?" in err[0] or exe in ("recorder", "learner")
+        assert "unknown parameter 'sed' (from -p); did you mean 'seed'?" in err[0] or \
+            exe in ("recorder", "learner", "robot_recorder")
 
     concurrently(*(lambda exe=exe: check(exe) for exe in MISSPELT))

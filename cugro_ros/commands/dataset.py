@@ -103,7 +103,9 @@ def _info(args: argparse.Namespace) -> int:
         spec = task.get("task_spec", {})
         print(f"{info['path']}")
         print(f"  task          {spec.get('family', '?')}[{spec.get('index', '?')}] {spec.get('params', {})} "
-              f"({task.get('env_id', '?')}, horizon {spec.get('horizon', '?')})")
+              f"({task.get('env_id') or 'no env: a robot'}, horizon {spec.get('horizon', '?')})")
+        if spec.get("definition"):      # a family not built in: where it comes from
+            print(f"  family        {spec['definition'].get('provided_by') or 'defined in the task file'}")
         print(f"  transitions   {info.get('transitions', 0)}  obs_dim {ds_meta.get('obs_dim', '?')}  "
               f"act_dim {ds_meta.get('act_dim', '?')}  episodes {ds_meta.get('episodes', '?')}")
         print(f"  returns       behavior {_fmt(ds_meta.get('behavior_return'))}  "

@@ -43,3 +43,7 @@ def learner() -> int:
 
 def policy() -> int:
     return _run("policy")
+
+
+def robot_recorder() -> int:
+    return _run("robot_recorder")

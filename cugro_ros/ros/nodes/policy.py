@@ -20,6 +20,11 @@ Topics (names relative, see docs/pipeline.md):
 - `/diagnostics`: decision time per step (last, p50, p99, max over the period), counts of served
   and rejected observations by reason.
 
+With `io_mapping` set (a mapping file, docs/mapping.md), `observation` and `action` give way to the
+robot's own topics: the observation is assembled from its JointState / Odometry / Imu / Twist /
+Float64MultiArray topics and the action goes out as its Float64MultiArray, Twist or JointState
+command (ros/standard_io.py); a stale, missing or malformed input is refused and counted.
+
 `observation` is read RELIABLE/VOLATILE (any default publisher reaches it). Bad observations (wrong
 length, NaN/inf, beyond float32's range) are rejected, counted and reported, and no non-finite action
 is ever published; the node keeps serving. An observation that came while no policy or head was
@@ -56,7 +61,7 @@ from cugro_ros.runs.paths import PathRefused, check_complete_checkpoint, complet
 
 ACTIVE_TOPIC = "~/active"
 REJECT_REASONS = ("wrong_length", "not_finite", "overflow", "non_finite_action", "unknown_task", "no_task",
-                  "no_policy")
+                  "no_policy")   # with io_mapping also ros/standard_io.py's INPUT_REJECT_REASONS
 POLL_PERIOD_S = 0.02
 
 
@@ -75,9 +80,10 @@ class PolicyParams:
     torch_threads: int = 1
     publish_decision_time: bool = False
     diagnostics_period_s: float = 1.0
+    io_mapping: str = ""
 
 
-READ_ONLY = ("torch_threads", "publish_decision_time", "diagnostics_period_s")
+READ_ONLY = ("torch_threads", "publish_decision_time", "diagnostics_period_s", "io_mapping")
 ACTING_PARAMS = ("acting_steps", "num_candidates", "acting_candidates", "shared_candidates")
 
 
@@ -168,7 +174,17 @@ class PolicyNode(Node):
         self._last_decision_s = float("nan")
         self._diag_mark = (0, 0)   # (decisions, rejections) at the last report
 
-        self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
+        self._io: Any = None          # ros/standard_io.StandardIO, imported only when a mapping is used
+        if self._params.io_mapping:
+            try:
+                from cugro_ros.ros.standard_io import StandardIO, read_mapping
+
+                self._io = StandardIO(self, read_mapping(self._params.io_mapping), self._on_vector, self.rejected)
+            except Exception:
+                self.destroy_node()
+                raise
+        else:
+            self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
         self._active_pub = self.create_publisher(String, ACTIVE_TOPIC, common.LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._action_msg = Float64MultiArray()
@@ -182,8 +198,9 @@ class PolicyNode(Node):
         # VOLATILE reliable: what a default-QoS publisher (robot driver, `ros2 topic pub`) offers; the
         # simulator resends a waiting observation to a late subscriber. `qos_overrides./<ns>/observation.
         # subscription.reliability:=best_effort` for a sensor-data publisher.
-        self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.CONTROL_QOS,
-                                 qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        if self._io is None:
+            self.create_subscription(Float64MultiArray, common.OBS_TOPIC, self._on_observation, common.CONTROL_QOS,
+                                     qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_service(SetBool, "~/hold", self._on_hold)
         common.wall_timer(self, POLL_PERIOD_S, self._on_poll)
         common.wall_timer(self, self._params.diagnostics_period_s, self._on_diagnostics)
@@ -247,6 +264,8 @@ class PolicyNode(Node):
             "publish_decision_time": "also publish each decision's time (ms, std_msgs/Float64) on ~/decision_time, "
                                      "after its action (for latency measurements)",
             "diagnostics_period_s": "seconds between /diagnostics reports",
+            "io_mapping": "a mapping file (docs/mapping.md): observations from the robot's standard topics, "
+                          "actions as its standard command; empty: the observation and action topics",
         }
         ranges = {"task_index": (-1, 10**6), "seed": (0, 2**31 - 1), "acting_steps": (0, 10**4),
                   "num_candidates": (0, 10**5), "shared_candidates": (-1, 10**5), "torch_threads": (0, 256),
@@ -313,6 +332,11 @@ class PolicyNode(Node):
         params = params or self._params
         start = time.perf_counter()
         policy = CuGROPolicy.from_checkpoint(path, seed=params.seed, **self._acting_overrides(params))
+        if self._io is not None and (policy.state_dim, policy.action_dim) != (self._io.observation_size,
+                                                                             self._io.action_size):
+            raise ConfigError(f"{path} takes {policy.state_dim} observation and {policy.action_dim} action values; "
+                              f"io_mapping {self._io.mapping.source} gives {self._io.observation_size} and "
+                              f"{self._io.action_size}")
         return Served(policy, path, _manifest_mtime(path), source, time.perf_counter() - start)
 
     def _load_checked(self, checkpoint: str, source: str, params: PolicyParams | None = None) -> Served:
@@ -472,6 +496,9 @@ class PolicyNode(Node):
         start = time.perf_counter()
         obs = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) else \
             np.asarray(msg.data, dtype=np.float64)
+        self._on_vector(obs, start)
+
+    def _on_vector(self, obs: np.ndarray, start: float) -> None:
         if self.served is None or self.head is None:
             reason = "no_policy" if self.served is None else ("no_task" if self.task is None and
                                                                self._params.task_index < 0 else "unknown_task")
@@ -501,9 +528,12 @@ class PolicyNode(Node):
             self.rejected["non_finite_action"] += 1
             self.get_logger().error(f"no action sent: {exc}", throttle_duration_sec=1.0)
             return
-        self._action_msg.data = array.array("d", np.ascontiguousarray(action, dtype=np.float64).tobytes())
         decision = time.perf_counter() - start       # observation callback entered -> action ready
-        self._action_pub.publish(self._action_msg)
+        if self._io is not None:
+            self._io.publish(action)
+        else:
+            self._action_msg.data = array.array("d", np.ascontiguousarray(action, dtype=np.float64).tobytes())
+            self._action_pub.publish(self._action_msg)
         served.actions += 1
         self.counts["actions"] += 1
         self._last_decision_s = decision
