@@ -27,6 +27,7 @@ from cugro_ros.cli import main as cugro_main
 from cugro_ros.core.bridge.mapping import MappingError, parse_mapping
 from cugro_ros.core.bridge.transitions import DROP_REASONS, TransitionAssembler
 from cugro_ros.core.data.mcap_io import read_dataset
+from cugro_ros.core.tasks import action_bounds
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -275,6 +276,20 @@ def test_cugro_train_learns_the_imported_dataset(robot, capsys, tmp_path):
     checkpoint = run / "task_00"
     assert checkpoint.is_dir() and any(checkpoint.iterdir()), sorted(p.name for p in run.iterdir())
     assert str(checkpoint) in done.stdout
+    # replayed onto its topics, as any recorded dataset
+    replay = subprocess.run([sys.executable, "-m", "cugro_ros.cli", "replay", str(out), "--fast", "--wait-subscribers",
+                             "0"], cwd=ROOT, env=subprocess_env(), capture_output=True, text=True, timeout=120)
+    assert replay.returncode == 0, replay.stdout[-2000:] + replay.stderr[-2000:]
+    assert f"published {len(read_dataset(out)) + 1} messages from 1 file(s)" in replay.stdout + replay.stderr
+    # served: the checkpoint acts on one of the bag's observations within the robot's bounds
+    from cugro_ros.core.cugro.policy import CuGROPolicy
+
+    policy = CuGROPolicy.from_checkpoint(checkpoint, seed=0)
+    data = read_dataset(out)
+    action = policy.act(data.obs[0], 0)
+    low, high = action_bounds(data.spec)
+    assert action.shape == (len(low),) and np.all(np.isfinite(action))
+    assert np.all(np.asarray(low) <= action) and np.all(action <= np.asarray(high))
 
 
 # ---- refusals ------------------------------------------------------------------------------------------------

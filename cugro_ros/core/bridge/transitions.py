@@ -45,6 +45,7 @@ from cugro_ros.core.bridge.mapping import IOMapping, MappingError, ObservationSo
 from cugro_ros.core.bridge.reward import call_reward, load_reward_function
 from cugro_ros.core.finite import FLOAT32_MAX
 
+END_REQUEST = "<end_episode>"    # the pseudo-topic of an episode end asked for by a call (end_episode)
 DROP_REASONS = ("bad_action", "observation_missing", "observation_stale", "reward_missing", "reward_invalid",
                 "next_observation", "gap", "end_of_data")
 
@@ -140,6 +141,15 @@ class TransitionAssembler:
         self._order += 1
         self._release(float(stamp_s) - self.reorder_s)
 
+    def end_episode(self, stamp_s: float) -> None:
+        """An episode end at `stamp_s` that comes as a call, not a message (the robot_recorder's ~/end_episode
+        service): the same rule as an episode-end message at that time."""
+        if self._finished:
+            raise RuntimeError("TransitionAssembler.end_episode after finish()")
+        heapq.heappush(self._heap, (float(stamp_s), self._order, END_REQUEST, None))
+        self._order += 1
+        self._release(float(stamp_s) - self.reorder_s)
+
     def finish(self) -> dict[str, Any]:
         """Process what is held, close the open steps and the last episode; returns `counts`."""
         if not self._finished:
@@ -175,7 +185,7 @@ class TransitionAssembler:
             self._on_action(msg, t)
         elif self._reward is not None and topic == self._reward.topic:
             self._on_reward(msg, t)
-        elif topic == self._end_topic and bool(msg.data):
+        elif topic == END_REQUEST or (topic == self._end_topic and bool(msg.data)):
             self._on_episode_end(t)
         self._resolve()
 
@@ -250,7 +260,8 @@ class TransitionAssembler:
                 self._emit(self._held, terminated=False, truncated=False)
             self._held = None
             if step.terminal:
-                terminated = self.mapping.episode_end.kind == "terminated"
+                end = self.mapping.episode_end
+                terminated = end is not None and end.kind == "terminated"     # a call without the key: truncated
                 self._emit(step, terminated=terminated, truncated=not terminated)
             else:
                 self._held = step

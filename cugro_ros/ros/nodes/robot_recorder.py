@@ -3,7 +3,8 @@
     ros2 run cugro_ros robot_recorder --ros-args -p io_mapping:=robot.yaml -p task_file:=my_robot.yaml
 
 It subscribes to every topic of the mapping (docs/mapping.md: the observation sources, the action
-topic, the reward topic, the episode end) with reliable, volatile QoS (what a default publisher
+topic, the reward topic, the episode end; or `~/end_episode`, a std_srvs/Trigger, for a robot
+that publishes no episode end) with reliable, volatile QoS (what a default publisher
 offers), assembles transitions by the rule `cugro dataset import` applies to a bag (the same code,
 core/bridge/transitions.py) and writes them as one task's dataset file, as the recorder writes it:
 chunk by chunk, flushed every `flush_period_s`, so that a killed node loses at most that much and
@@ -22,6 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from cugro_ros.core.profiles import ConfigError
 from cugro_ros.ros import common
@@ -47,6 +49,7 @@ class RobotRecorderNode(Node):
         for topic, type_name in self.setup.mapping.topics():
             self.create_subscription(message_class(type_name, f"{self.setup.mapping.source}: {topic}"), topic,
                                      partial(self._on_message, topic), qos)
+        self.create_service(Trigger, "~/end_episode", self._on_end_episode)
         self._dataset_pub = self.create_publisher(String, common.DATASET_TOPIC, common.LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         common.wall_timer(self, p.flush_period_s, self.recording.flush)
@@ -56,6 +59,19 @@ class RobotRecorderNode(Node):
 
     def _on_message(self, topic: str, msg: Any) -> None:
         self.recording.feed(topic, msg, self.get_clock().now().nanoseconds * 1e-9)
+
+    def _on_end_episode(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """An episode end now, as an episode-end message would say it (for a robot that signals none)."""
+        counts = self.recording.assembler.counts
+        before = (counts["episode_ends"], counts["episode_ends_unattached"])
+        self.recording.assembler.end_episode(self.get_clock().now().nanoseconds * 1e-9)
+        if counts["episode_ends_unattached"] > before[1]:
+            response.success, response.message = False, "no step to end: the episode has ended already, or no step came"
+        else:
+            response.success = True
+            response.message = ("the episode ends at the latest step" if counts["episode_ends"] > before[0]
+                                else "the episode end waits for the messages before it (time: header)")
+        return response
 
     def done(self) -> bool:
         return self.recording.full and self.params.values.exit_when_done
@@ -81,6 +97,7 @@ class RobotRecorderNode(Node):
         values = {"file": str(self.setup.path), "transitions": self.recording.written,
                   "steps": counts["steps"], "episodes": counts["episodes"], "gaps": counts["gaps"],
                   **{f"dropped_{k}": v for k, v in counts["dropped"].items()},
+                  **{f"messages{t}": n for t, n in counts["messages"].items()},
                   **{f"bad_messages{t}": n for t, n in counts["bad_messages"].items()}}
         dropped = sum(counts["dropped"].values())
         level = 1 if dropped or any(counts["bad_messages"].values()) else 0
