@@ -50,15 +50,16 @@ def build_checkpoint(profile: Path, out: Path) -> Path:
     """A one-task checkpoint with the profile's learner architecture and acting settings."""
     import torch
 
-    from cugro_ros.core.cugro.config import load_config, parse_override
+    from cugro_ros.core.cugro.config import load_config
     from cugro_ros.core.cugro.rollouts import scripted_dataset
+    from cugro_ros.core.profiles import parse_overrides
     from cugro_ros.core.tasks import reference_tasks
     from cugro_ros.runs.pipeline_profile import load_profile
     from cugro_ros.runs.trainer import ContinualTrainer
 
     torch.set_num_threads(1)
     learner = load_profile(profile).params("learner")
-    overrides = dict(parse_override(o) for o in learner.get("config_overrides", []))
+    overrides = parse_overrides(learner.get("config_overrides", []), "config_overrides")
     overrides.update({"behavior.steps": 2, "state.steps": 2, "critic.steps": 2,   # timing only
                       "behavior.epochs": None, "state.epochs": None, "critic.epochs": None})
     config = load_config(learner.get("config", "cpu"), overrides)

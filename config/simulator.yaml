@@ -6,6 +6,7 @@ simulator:
     mode: lockstep              # lockstep | realtime
     rate_hz: 50.0               # realtime only (a float: write 50.0, not 50)
     task_file: tasks_halfcheetah_vel.yaml   # "" to use family/num_tasks/sample_seed instead
+    # With a task_file, the three below read the file's sequence once the node runs (another value is refused).
     family: halfcheetah_vel
     num_tasks: 0                # 0: the family's whole reference list
     sample_seed: -1             # -1: reference tasks; >= 0: sample num_tasks tasks with this seed

@@ -28,6 +28,7 @@ from cugro_ros.ros import common
 from cugro_ros.ros.nodes.collector import CollectorNode
 from cugro_ros.ros.nodes.simulator import SimulatorNode
 from cugro_ros.runs.collect import collect_task, load_dataset, load_profile
+from cugro_ros.runs.lockstep_collection import LockstepCollection
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 INSTALL_LIB = ROOT / "install" / "cugro_ros" / "lib" / "cugro_ros"
@@ -148,15 +149,15 @@ def test_bad_input_is_counted_and_the_node_keeps_acting(against_fake):
     collector, fake, executor = against_fake
     spec = reference_tasks("halfcheetah_vel", 1, horizon=HORIZON)[0]
     fake.task_pub.publish(String(data='{"family": "nope", "index": 0}'))
-    spin_until(executor, lambda: collector._counts["bad_tasks"] == 1, "the bad task to be counted", 5.0)
+    spin_until(executor, lambda: collector.collection.counts["bad_tasks"] == 1, "the bad task to be counted", 5.0)
     fake.task_pub.publish(common.task_msg(spec))
-    spin_until(executor, lambda: collector.state == collector.COLLECTING, "the task to start", 5.0)
+    spin_until(executor, lambda: collector.collection.state == LockstepCollection.COLLECTING, "the task to start", 5.0)
     spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
                and fake.tr_pub.get_subscription_count() > 0, "subscriptions", 5.0)
     fake.obs_pub.publish(common.array_msg(np.zeros(3)))  # HalfCheetah observations have 17 values
-    spin_until(executor, lambda: collector._counts["bad_observations"] == 1, "the bad observation", 5.0)
+    spin_until(executor, lambda: collector.collection.counts["bad_observations"] == 1, "the bad observation", 5.0)
     fake.tr_pub.publish(common.array_msg(np.zeros(40), [("seq", 1, 0)]))  # wrong layout labels
-    spin_until(executor, lambda: collector._counts["bad_transitions"] == 1, "the bad transition", 5.0)
+    spin_until(executor, lambda: collector.collection.counts["bad_transitions"] == 1, "the bad transition", 5.0)
     assert fake.actions == []
     fake.obs_pub.publish(common.array_msg(np.zeros(17)))
     spin_until(executor, lambda: len(fake.actions) == 1, "an action", 5.0)
@@ -170,7 +171,7 @@ def test_bad_input_is_counted_and_the_node_keeps_acting(against_fake):
                          next_obs=np.ones(17), terminated=False, truncated=False)
     fake.tr_pub.publish(common.transition_msg(layout, vector))
     spin_until(executor, lambda: len(fake.actions) == 2, "the held observation to be answered", 5.0)
-    assert collector.task_run.loop.steps == 1 and collector.task_run.foreign == 0
+    assert collector.collection.task_run.loop.steps == 1 and collector.collection.task_run.foreign == 0
 
 
 def test_hostile_numbers_are_refused_and_a_restarted_task_does_not_stall(against_fake):
@@ -187,13 +188,13 @@ def test_hostile_numbers_are_refused_and_a_restarted_task_does_not_stall(against
         return common.transition_msg(layout, layout.pack(**fields))
 
     fake.task_pub.publish(common.task_msg(spec))
-    spin_until(executor, lambda: collector.state == collector.COLLECTING, "the task to start", 5.0)
+    spin_until(executor, lambda: collector.collection.state == LockstepCollection.COLLECTING, "the task to start", 5.0)
     spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0
                and fake.tr_pub.get_subscription_count() > 0 and fake.count_subscribers("action") > 0,
                "subscriptions", 5.0)
     for hostile in (np.full(17, 3.5e38), np.full(17, -1e300), np.full(17, np.nan)):
         fake.obs_pub.publish(common.array_msg(hostile))
-    spin_until(executor, lambda: collector._counts["bad_observations"] == 3, "the hostile observations", 5.0)
+    spin_until(executor, lambda: collector.collection.counts["bad_observations"] == 3, "the hostile observations", 5.0)
     assert fake.actions == []
     fake.obs_pub.publish(common.array_msg(np.zeros(17)))
     spin_until(executor, lambda: len(fake.actions) == 1, "an action", 5.0)
@@ -201,14 +202,14 @@ def test_hostile_numbers_are_refused_and_a_restarted_task_does_not_stall(against
     for bad in ({"seq": float("nan")}, {"reward": float("nan")}, {"obs": np.full(17, 3.5e38)},
                 {"terminated": 0.5}):
         fake.tr_pub.publish(transition(fake.actions[0], **bad))
-    spin_until(executor, lambda: collector._counts["bad_transitions"] == 4, "the hostile transitions", 5.0)
+    spin_until(executor, lambda: collector.collection.counts["bad_transitions"] == 4, "the hostile transitions", 5.0)
     # The first bad answer freed the loop: the held observation was answered, nothing was learned.
     spin_until(executor, lambda: len(fake.actions) == 2, "the held observation answered", 5.0)
-    assert collector.task_run.loop.steps == 0 and all(np.all(np.isfinite(a)) for a in fake.actions)
+    assert collector.collection.task_run.loop.steps == 0 and all(np.all(np.isfinite(a)) for a in fake.actions)
     # The simulator restarts the task (same spec again) before answering: its in-flight action was
     # dropped, so the restart's first observation must be answered, not held.
     fake.task_pub.publish(common.task_msg(spec))
-    spin_until(executor, lambda: collector._counts["task_restarts"] == 1, "the restart", 5.0)
+    spin_until(executor, lambda: collector.collection.counts["task_restarts"] == 1, "the restart", 5.0)
     fake.obs_pub.publish(common.array_msg(np.zeros(17)))
     spin_until(executor, lambda: len(fake.actions) == 3, "the restart's first observation answered", 5.0)
 
@@ -221,13 +222,14 @@ def test_an_action_waits_until_the_action_topic_is_matched(rclpy_context):
     executor.add_node(fake)
     try:
         fake.task_pub.publish(common.task_msg(reference_tasks("halfcheetah_vel", 1)[0]))
-        spin_until(executor, lambda: collector.state == collector.COLLECTING, "the task to start", 5.0)
+        spin_until(executor, lambda: collector.collection.state == LockstepCollection.COLLECTING, "the task to start",
+                   5.0)
         spin_until(executor, lambda: fake.obs_pub.get_subscription_count() > 0, "the observation reader", 5.0)
         fake.obs_pub.publish(common.array_msg(np.zeros(17)))
         spin_until(executor, lambda: collector._unsent_action is not None, "the action to be held", 5.0)
         fake.listen()  # the simulator's action subscription appears late
         spin_until(executor, lambda: len(fake.actions) == 1, "the held action to be sent once matched", 5.0)
-        np.testing.assert_array_equal(fake.actions[0], collector.task_run.awaiting)
+        np.testing.assert_array_equal(fake.actions[0], collector.collection.task_run.awaiting)
     finally:
         executor.shutdown()
         collector.destroy_node()

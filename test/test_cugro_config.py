@@ -2,7 +2,7 @@
 
 import pytest
 
-from cugro_ros.core.cugro.config import ConfigError, CuGROConfig, load_config, parse_override
+from cugro_ros.core.cugro.config import ConfigError, CuGROConfig, load_config
 
 
 @pytest.mark.parametrize("profile", ["test", "cpu", "paper"])
@@ -61,8 +61,6 @@ def test_profiles_and_overrides():
     assert c.critic.steps == 7 and c.replay.pseudo_ratio == 2.0
     with pytest.raises(ConfigError, match="override: unknown key 'critic.stepz'"):
         load_config("test", {"critic.stepz": 7})
-    assert parse_override("critic.lr=1e-3") == ("critic.lr", 1e-3)
-    assert parse_override("behavior.net.widths=[8, 4]") == ("behavior.net.widths", [8, 4])
 
 
 # Keys that another key overrides: refused with both keys named (config.ineffective_keys)

@@ -144,8 +144,8 @@ def test_each_new_task_is_learned_once_in_order_and_announced(nodes, data_root, 
     manifest = json.loads((tmp_path / "ckpt" / "task_02" / "manifest.json").read_text())
     assert [t["spec"]["index"] for t in manifest["tasks"]] == [0, 1, 2]
     assert manifest["tasks"][1]["fingerprint"] == dataset_fingerprint(read_dataset(d1))
-    assert learner.counts["learned"] == 3 and learner.counts["duplicates"] >= 2
-    assert learner.refused["dotdot"] == 1 and learner.refused["outside_root"] == 1
+    assert learner.queue.counts["learned"] == 3 and learner.queue.counts["duplicates"] >= 2
+    assert learner.queue.refused["dotdot"] == 1 and learner.queue.refused["outside_root"] == 1
     ledger = json.loads((tmp_path / "ckpt" / "learner_state.json").read_text())
     assert [e["position"] for e in ledger["learned"]] == [0, 1, 2] and ledger["pending"] == []
     assert not list((tmp_path / "ckpt").glob("*.partial"))
@@ -160,7 +160,7 @@ def test_turning_learn_announced_on_learns_what_was_announced_meanwhile(nodes, d
     probe.announce(d1, [d0, d1])
     spin_until(executor, lambda: learner._last_announcement is not None, "the announcement to arrive")
     executor.spin_once(timeout_sec=0.2)
-    assert probe.checkpoints == [] and learner.counts["learned"] == 0
+    assert probe.checkpoints == [] and learner.queue.counts["learned"] == 0
     assert learner.set_parameters([Parameter("learn_announced", value=True)])[0].successful
     spin_until(executor, lambda: len(probe.checkpoints) == 2, "both announced tasks learned", 60)
     assert [c["position"] for c in probe.checkpoints] == [0, 1]
@@ -200,7 +200,8 @@ def test_training_runs_off_the_executor_reports_progress_and_can_be_cancelled(no
     future = probe.cancel.call_async(Trigger.Request())
     spin_until(executor, future.done, "the cancel service")
     assert future.result().success
-    spin_until(executor, lambda: learner.counts["cancelled"] == 1 and learner.job is None, "the cancellation", 20)
+    spin_until(executor, lambda: learner.queue.counts["cancelled"] == 1 and learner.queue.job is None,
+               "the cancellation", 20)
     executor.spin_once(timeout_sec=0.2)
     assert [c["position"] for c in probe.checkpoints] == [0], "a cancelled task must not be announced"
     assert not (tmp_path / "ckpt" / "task_01").exists()
@@ -233,7 +234,7 @@ def test_parameters_are_refused_at_set_time_with_the_reason(nodes, data_root, tm
     assert not result.successful and "different config" in result.reason   # the run used other step counts
     steps = Parameter("config_overrides", value=["behavior.steps=2", "critic.steps=2"])
     assert learner.set_parameters_atomically([*switch, steps]).successful
-    assert learner.get_parameter("checkpoint_dir").value == str(other) and len(learner.learned) == 1
+    assert learner.get_parameter("checkpoint_dir").value == str(other) and len(learner.queue.learned) == 1
 
 
 def _start_learner(args: list[str], log: pathlib.Path) -> subprocess.Popen:
@@ -372,7 +373,7 @@ def test_stream_mode_learns_what_cugro_replay_publishes(nodes, data_root, tmp_pa
         out = replay.communicate(timeout=30)[0]
     assert replay.returncode == 0, out
     streams = sorted((tmp_path / "ckpt" / "streams").glob("*.mcap"))
-    assert len(streams) == 2 and learner.counts["streams"] == 2
+    assert len(streams) == 2 and learner.queue.counts["streams"] == 2
     manifest = json.loads((tmp_path / "ckpt" / "task_01" / "manifest.json").read_text())
     # The buffered streams hold exactly the replayed transitions: same fingerprints as the source files.
     assert [t["fingerprint"] for t in manifest["tasks"]] == [dataset_fingerprint(read_dataset(f)) for f in files]

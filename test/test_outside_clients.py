@@ -268,7 +268,7 @@ def test_run_time_parameter_sets_are_refused_with_the_reason_or_applied(run_dir,
                                 ("family", "hopper_vel", "no effect while task_file is set")):
         result, shown = _set(c, "/simulator", name, value)
         assert not result.successful and reason in result.reason, (name, result.reason)
-        assert shown == {"family": "halfcheetah_vel", "num_tasks": 0}[name]
+        assert shown == {"family": "halfcheetah_vel", "num_tasks": 5}[name]   # the task file's, in effect
     assert sim.output().count("task 1/5") == 1, sim.output()   # refused: the task was not restarted
 
     bad = _damaged_copy(run_dir, tmp_path)

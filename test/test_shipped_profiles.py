@@ -3,7 +3,6 @@ that another key overrides, and the pipeline profiles' learner budgets are the o
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import pytest
@@ -11,8 +10,9 @@ import pytest
 from cugro_ros.core.cugro.config import load_config
 from cugro_ros.core.cugro.loops import steps_for
 from cugro_ros.core.cugro.methods import get_method
+from cugro_ros.core.parameter_spec import values_from
+from cugro_ros.runs import learner_setup, lockstep_collection
 from cugro_ros.runs.collect import load_profile as load_collect_profile
-from cugro_ros.runs.learner_setup import LearnerParams, check_params
 from cugro_ros.runs.pipeline_profile import learner_config
 from cugro_ros.runs.pipeline_profile import load_profile as load_pipeline_profile
 
@@ -36,22 +36,16 @@ def test_every_collection_profile_loads(path):
     assert config.warmup_steps <= config.steps
 
 
-def _fields(cls, params: dict) -> dict:
-    names = {f.name for f in dataclasses.fields(cls)}
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in params.items() if k in names}
-
-
 @pytest.mark.parametrize("path", _shipped("pipeline"), ids=lambda p: p.stem)
 def test_every_pipeline_profile_loads_with_its_learner_and_collector_settings(path, tmp_path):
     profile = load_pipeline_profile(path)
-    learner = profile.params("learner")
+    learner = {**profile.params("learner"), "checkpoint_dir": str(tmp_path)}
     # as the learner node builds it (its config profile, its overrides on top, its method's settings) and as
     # `cugro pipeline` checks it before any node starts
-    setup = check_params(LearnerParams(**{**_fields(LearnerParams, learner), "checkpoint_dir": str(tmp_path)}))
+    setup = learner_setup.check_params(values_from(learner_setup.LearnerParams, learner, path.name))
     assert setup["config"] == get_method(setup["method"]).configure(learner_config(profile))
-    collector = pytest.importorskip("cugro_ros.ros.nodes.collector")   # the node's resolution (needs rclpy)
-    config = collector.resolve_config(collector.CollectorParams(**_fields(collector.CollectorParams,
-                                                                          profile.params("collector"))))
+    collector = values_from(lockstep_collection.CollectorParams, profile.params("collector"), path.name)
+    config = lockstep_collection.check_params(collector)      # as the collector node resolves it
     assert config.warmup_steps <= config.steps
 
 

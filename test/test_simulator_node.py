@@ -24,6 +24,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
+from cugro_ros.core.profiles import ConfigError
 from cugro_ros.core.simulation import TaskSimulator
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
 from cugro_ros.ros import common
@@ -329,6 +330,58 @@ def test_invalid_parameters_are_refused_with_the_reason(harness):
     want = reference_tasks("halfcheetah_vel", 3)[2]  # from the file, horizon back to the file's 200
     h.spin_until(lambda: h.driver.tasks[-1:] == [want], what="the task spec of the last restart")
     assert [t.index for t in h.driver.tasks] == [0, 2, 2, 2]  # one announcement per restart
+
+
+def _set_as_ros2_param_set(h: Harness, name: str, value):
+    """One parameter through the node's parameter service, as `ros2 param set` sends it; its result."""
+    client = AsyncParameterClient(h.driver, "simulator")
+    assert client.wait_for_services(timeout_sec=5.0)
+    future = client.set_parameters([Parameter(name, value=value)])
+    h.executor.spin_until_future_complete(future, timeout_sec=5.0)
+    return future.result().results[0]
+
+
+def _family_parameters(h: Harness) -> tuple:
+    return tuple(h.sim.get_parameter(k).value for k in ("family", "num_tasks", "sample_seed"))
+
+
+def test_the_family_parameters_show_the_task_file_in_effect(harness):
+    """`ros2 param set /simulator task_file tasks_hopper_vel.yaml` left `family` reading the old family: now
+    family/num_tasks/sample_seed show the file's sequence, and a value that would have no effect is refused."""
+    h = harness(family="halfcheetah_vel", num_tasks=3, horizon=HORIZON)
+    h.spin_until(lambda: len(h.driver.tasks) == 1, what="the latched task")
+    assert _family_parameters(h) == ("halfcheetah_vel", 3, -1)
+    assert _set_as_ros2_param_set(h, "task_file", "tasks_hopper_vel.yaml").successful
+    assert _family_parameters(h) == ("hopper_vel", 5, -1)
+    h.spin_until(lambda: h.driver.tasks[-1].family == "hopper_vel", what="the hopper task after the switch")
+    refused = _set_as_ros2_param_set(h, "family", "walker_params")
+    assert not refused.successful and "family='walker_params' has no effect while task_file is set" in refused.reason
+    assert _set_as_ros2_param_set(h, "family", "hopper_vel").successful      # what the file gives: no change
+    assert _family_parameters(h) == ("hopper_vel", 5, -1)
+    # Cleared, the family parameters as they read take effect: the file's family, its five reference tasks.
+    assert _set_as_ros2_param_set(h, "task_file", "").successful
+    assert _family_parameters(h) == ("hopper_vel", 5, -1) and len(h.sim.params.derived) == 5
+    assert h.sim.set_parameters_atomically([Parameter("family", value="swimmer_dir"),
+                                            Parameter("num_tasks", value=2)]).successful
+    assert [t.family for t in h.sim.params.derived] == ["swimmer_dir"] * 2
+
+    started = harness(task_file="tasks_walker_params.yaml")   # at start-up the same (a second /simulator)
+    assert _family_parameters(started) == ("walker_params", 5, -1)
+
+
+def test_start_up_and_run_time_values_are_judged_by_the_same_check(harness, rclpy_context):
+    """A value refused by `ros2 param set` is refused with the same words at start-up (-p), and the other way
+    round: one check judges both."""
+    h = harness(family="halfcheetah_vel", num_tasks=3)
+    cases = [{"task_index": 7}, {"mode": "fast"}, {"family": "pendulum"}, {"num_tasks": 9},
+             {"task_file": "tasks_hopper_vel.yaml", "num_tasks": 2}]
+    for values in cases:
+        run_time = h.sim.set_parameters_atomically([Parameter(k, value=v) for k, v in values.items()])
+        assert not run_time.successful, values
+        with pytest.raises(ConfigError) as start_up:
+            SimulatorNode(context=rclpy_context, parameter_overrides=[
+                Parameter("num_tasks", value=3), *[Parameter(k, value=v) for k, v in values.items()]])
+        assert str(start_up.value) == run_time.reason, values
 
 
 def _subprocess_env() -> dict[str, str]:

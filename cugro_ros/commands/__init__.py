@@ -15,6 +15,7 @@ COMMAND_MODULES = [
     "benchmark_continual",
     "results_summary",
     "results_compare",
+    "parameter_tables",
     "pipeline",
     "pump_turbine",
     "agent_benchmark",

@@ -33,12 +33,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from cugro_ros.core.cugro.config import parse_override
-    from cugro_ros.core.profiles import ConfigError
+    from cugro_ros.core.profiles import ConfigError, parse_overrides
     from cugro_ros.runs.agent_benchmark import markdown_table, run_benchmark
 
     try:
-        overrides = dict(parse_override(item) for item in args.overrides)
+        overrides = parse_overrides(args.overrides, "--set")
         doc = run_benchmark(args.env, [a.strip() for a in args.agents.split(",") if a.strip()],
                             parse_seeds(args.seeds), args.steps, args.out,
                             profile=args.profile, warmup=args.warmup, eval_every=args.eval_every,

@@ -1,8 +1,12 @@
-"""argparse types shared by the subcommands: a bad value is a usage error (exit 2) before any work starts."""
+"""argparse types shared by the subcommands: a bad value is a usage error (exit 2) before any work starts;
+and `rewrite_generated`, the one way a command rewrites (or checks) the generated blocks of a docs page.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -41,3 +45,23 @@ def parse_seeds(text: str, flag: str = "--seeds") -> list[int]:
     if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
         raise ValueError(f"{flag} must list distinct seeds >= 0, got '{text}'")
     return seeds
+
+
+def rewrite_generated(page: Path, rewrite: Callable[[str], str], check: bool, command: str, stale: str) -> int:
+    """Replace `page`'s generated blocks with `rewrite(text)` (ValueError: a block is missing), or with `check`
+    change nothing and say whether they are current; the exit code: 0 written or current, 1 stale, 2 no page
+    or no block. `command`: the `cugro ...` line that rewrites them; `stale`: what the page's blocks are then."""
+    name = " ".join(command.split()[:2])
+    try:
+        text = page.read_text()
+        new = rewrite(text)
+    except (OSError, ValueError) as exc:
+        print(f"{name}: {page}: {exc}", file=sys.stderr)
+        return 2
+    if check:
+        if new != text:
+            print(f"{name}: {page}'s {stale}; run `{command}`", file=sys.stderr)
+            return 1
+        return 0
+    page.write_text(new)
+    return 0

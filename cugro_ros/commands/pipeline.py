@@ -44,10 +44,10 @@ def run(args: argparse.Namespace) -> int:
 
     env = isolate_ros_env()   # before rclpy: loopback discovery, a ROS domain of our own (children inherit it)
 
+    from cugro_ros.core.parameter_spec import changed_from_defaults, values_from
     from cugro_ros.core.task_sequence import load_task_file
     from cugro_ros.core.tasks import TaskSpecError
     from cugro_ros.ros.coordinator import run_pipeline
-    from cugro_ros.ros.nodes.simulator import SimulatorConfig, build_sequence
     from cugro_ros.ros.undeclared import undeclared_in_profile
     from cugro_ros.runs.pipeline_profile import (
         ConfigError,
@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
         resolve_profile,
         with_task_file,
     )
+    from cugro_ros.runs.simulator_setup import SimulatorParams, check_params
     from cugro_ros.runs.topology import pipeline_namespace
 
     try:
@@ -73,8 +74,8 @@ def run(args: argparse.Namespace) -> int:
         learner_config(profile)   # the learner node would refuse it at start-up: say why before anything starts
         if args.no_tensorboard:
             profile.settings = dataclasses.replace(profile.settings, tensorboard=False)
-        sim = {k: v for k, v in profile.params("simulator").items() if k in SimulatorConfig.__dataclass_fields__}
-        tasks = build_sequence(SimulatorConfig(**sim))
+        sim = values_from(SimulatorParams, profile.params("simulator"), f"{profile.path}: simulator")
+        tasks = check_params(sim, changed_from_defaults(sim)).derived   # as the simulator node judges it
     except (ConfigError, TaskSpecError, TypeError) as exc:
         print("\n".join(f"cugro pipeline: {line}" for line in str(exc).splitlines()), file=sys.stderr)
         return 2

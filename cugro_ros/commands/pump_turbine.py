@@ -56,20 +56,15 @@ def run_train(args: argparse.Namespace) -> int:
     import sys
 
     import torch
-    import yaml
 
+    from cugro_ros.core.profiles import ConfigError, parse_overrides
     from cugro_ros.core.pump_turbine.training import train
 
-    overrides = {}
-    for item in args.hyperparameters:
-        name, sep, value = item.partition("=")
-        if not sep:
-            print(f"cugro pump-turbine train: --hp {item!r}: expected NAME=VALUE", file=sys.stderr)
-            return 2
-        try:
-            overrides[name] = json.loads(value)      # numbers as JSON reads them (1e-3 too), true/false
-        except json.JSONDecodeError:
-            overrides[name] = yaml.safe_load(value)  # anything else YAML reads (a list, a bare word)
+    try:
+        overrides = parse_overrides(args.hyperparameters, "--hp")
+    except ConfigError as exc:
+        print(f"cugro pump-turbine train: {exc}", file=sys.stderr)
+        return 2
     if args.episodes < 1:
         print("cugro pump-turbine train: --episodes must be >= 1", file=sys.stderr)
         return 2
@@ -120,22 +115,13 @@ def run_calibrate(args: argparse.Namespace) -> int:
     import json
     import sys
 
+    from cugro_ros.core.profiles import ConfigError, build_dataclass, parse_overrides
     from cugro_ros.core.pump_turbine.calibration import FREE, TARGETS, TOLERANCE, calibrate, fit
     from cugro_ros.core.pump_turbine.plant import PlantError, PlantParams
 
-    try:
-        changes = {}
-        for item in args.overrides:
-            name, sep, value = item.partition("=")
-            if not sep or name not in PlantParams.__dataclass_fields__:
-                raise PlantError(f"--set {item!r}: expected NAME=VALUE with NAME one of "
-                                 f"{sorted(PlantParams.__dataclass_fields__)}")
-            try:
-                changes[name] = type(getattr(PlantParams(), name))(value)
-            except ValueError:
-                raise PlantError(f"--set {item!r}: {value!r} is not a number") from None
-        params = PlantParams().replace(**changes)
-    except PlantError as exc:
+    try:   # each NAME a field of PlantParams, its VALUE of the field's type
+        params = build_dataclass(PlantParams, parse_overrides(args.overrides, "--set"), "--set")
+    except (ConfigError, PlantError) as exc:
         print(f"cugro pump-turbine: {exc}", file=sys.stderr)
         return 2
     if args.fit:

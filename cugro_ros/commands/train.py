@@ -25,10 +25,10 @@ def add_common_config_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_config_from_args(args: argparse.Namespace):
-    from cugro_ros.core.cugro.config import load_config, parse_override
+    from cugro_ros.core.cugro.config import load_config
+    from cugro_ros.core.profiles import parse_overrides
 
-    overrides = dict(parse_override(o) for o in args.overrides)
-    return load_config(args.config, overrides)
+    return load_config(args.config, parse_overrides(args.overrides, "--set"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

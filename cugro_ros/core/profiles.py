@@ -1,5 +1,7 @@
-"""Profiles: the one place a profile name becomes a file, the one configuration error type, and the one
-typed builder that turns a profile's mapping into its dataclass (`build_dataclass`).
+"""Profiles: the one place a profile name becomes a file, the one configuration error type, the one
+typed builder that turns a profile's mapping into its dataclass (`build_dataclass`), and the one
+`KEY=VALUE` override parser (`parse_overrides`: `cugro train --set`, `agent-benchmark --set`, the
+pump-turbine commands, the learner node's `config_overrides`).
 
 A profile is `config/<kind>_<name>.yaml` (kinds: `learner`, `collect`, `pipeline`), looked
 up in the source tree's config/ and then in every ament prefix's share/cugro_ros/config (a colcon or
@@ -11,8 +13,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import types
 import typing
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -137,3 +141,35 @@ def build_dataclass(cls: type, data: Any, source: str, prefix: str = "") -> Any:
             dotted = f"{prefix}.{name}" if prefix else name
             kwargs[name] = _coerce(hints[name], data[name], source, dotted)
     return cls(**kwargs)
+
+
+# A number YAML 1.1 does not read as one: an exponent without a dot ("1e-3", "5E4").
+_YAML11_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
+def parse_override(text: str, where: str = "override") -> tuple[str, Any]:
+    """`KEY=VALUE` -> (KEY, VALUE): split at the first `=` (VALUE may hold more), KEY stripped and non-empty,
+    VALUE read as YAML (`[8, 4]` a list, `null` None, `true` a bool, `1e-3` a float, anything else a
+    string). The one meaning of an override: VALUE replaces the whole value at KEY (a list or mapping is
+    not merged) and the receiver checks it against its type. `where` names the source in the ConfigError."""
+    import yaml
+
+    key, sep, value = str(text).partition("=")
+    if not sep:
+        raise ConfigError(f"{where} {text!r}: expected KEY=VALUE")
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"{where} {text!r}: the key before '=' is empty")
+    try:
+        parsed = yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        reason = str(exc).splitlines()[0]
+        raise ConfigError(f"{where} {text!r}: the value is not valid YAML ({reason})") from None
+    if isinstance(parsed, str) and _YAML11_FLOAT.fullmatch(parsed.strip()):   # YAML 1.1 leaves "1e-3" a string
+        parsed = float(parsed)
+    return key, parsed
+
+
+def parse_overrides(items: Iterable[str], where: str = "override") -> dict[str, Any]:
+    """Every `KEY=VALUE` of `items` (`parse_override`), in order; a later one for the same KEY replaces an earlier."""
+    return dict(parse_override(item, where) for item in items)

@@ -1,5 +1,6 @@
 """What every node shares: topic names, QoS profiles, message <-> array conversion, diagnostics,
-parameter declaration from a dataclass of defaults, and the `main()` of a node (`run_node`).
+the older parameter declaration from a dataclass of defaults (`NodeParameters`; ros/parameters.py has
+the spec-based one), and the `main()` of a node (`run_node`).
 
 Topic names are relative so that `--ros-args -r __ns:=/robot1` and remapping work. The
 interfaces are documented in docs/interfaces.md.
@@ -17,39 +18,38 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Collection, Mapping
-from typing import Any, Generic, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import rclpy
 import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterException, InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions, get_current_signal_handlers_options
 from rclpy.timer import Timer
 from rclpy.utilities import get_default_context
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from cugro_ros.core.profiles import ConfigError
+from cugro_ros.core.parameter_spec import ParamSpec
 from cugro_ros.core.tasks import TaskSpec
 from cugro_ros.core.transition import TransitionLayout
+from cugro_ros.ros.parameters import ParameterBinding
 from cugro_ros.ros.undeclared import UndeclaredParameterError, check_undeclared
+from cugro_ros.runs.topology import (  # noqa: F401 (the topic names, re-exported: common.TASK_TOPIC ...)
+    ACTION_TOPIC,
+    CHECKPOINT_TOPIC,
+    DATASET_TOPIC,
+    EPISODE_TOPIC,
+    OBS_TOPIC,
+    TASK_TOPIC,
+    TRANSITION_TOPIC,
+)
 
-# Topic names (relative).
 P = TypeVar("P")   # a node's parameter dataclass
-
-TASK_TOPIC = "task"                # std_msgs/String, JSON TaskSpec, latched
-OBS_TOPIC = "observation"          # std_msgs/Float64MultiArray, one per step
-ACTION_TOPIC = "action"            # std_msgs/Float64MultiArray commands (ros2_control convention)
-TRANSITION_TOPIC = "transition"    # std_msgs/Float64MultiArray, labelled layout (core/transition.py)
-EPISODE_TOPIC = "episode_return"   # std_msgs/Float64MultiArray [episode, return, length]
-DATASET_TOPIC = "dataset"          # std_msgs/String, JSON announcement of a finished dataset, latched
-CHECKPOINT_TOPIC = "checkpoint"    # std_msgs/String, JSON announcement of a new checkpoint, latched
 
 def _reliable(depth: int, latched: bool) -> QoSProfile:
     """RELIABLE, KEEP_LAST `depth`; TRANSIENT_LOCAL when `latched` (a late joiner gets the last samples)."""
@@ -139,96 +139,37 @@ def diagnostic_status(node: Node, message: str, values: dict[str, Any], level: i
     return array
 
 
-def declare_parameters(node: Node, defaults: Any, docs: Mapping[str, str],
-                       ranges: Mapping[str, tuple[int, int] | tuple[float, float]] | None = None,
-                       read_only: Collection[str] = (), constraints: Mapping[str, str] | None = None,
-                       ) -> dict[str, Any]:
-    """Declare one parameter per field of the dataclass instance `defaults`, in field order; their values.
-
-    Each gets a ParameterDescriptor with its `docs` description, `read_only`, an integer range (int bounds,
-    step 1) or a floating-point range (float bounds, step 0: any value) from `ranges`, and the
-    `additional_constraints` text from `constraints`. A tuple-typed default is a string array (an empty one
-    is declared by type) and its value comes back as a tuple.
-    """
-    ranges = ranges or {}
-    constraints = constraints or {}
-    values: dict[str, Any] = {}
-    for field in dataclasses.fields(defaults):
-        name = field.name
-        desc = ParameterDescriptor(name=name, description=docs[name], read_only=name in read_only,
-                                   additional_constraints=constraints.get(name, ""))
-        if name in ranges:
-            lo, hi = ranges[name]
-            if isinstance(lo, int):
-                desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
-            else:
-                desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
-                                                                step=0.0)]
-        default = getattr(defaults, name)
-        if isinstance(default, tuple):
-            value = node.declare_parameter(name, list(default) if default else Parameter.Type.STRING_ARRAY,
-                                           desc).value
-            values[name] = tuple(value or ())
-        else:
-            values[name] = node.declare_parameter(name, default, desc).value
-    return values
-
-
-class NodeParameters(Generic[P]):
-    """A node's parameters, one way: the fields of one dataclass declared as ROS parameters (descriptions,
-    ranges, read-only, constraints: `declare_parameters`), their current `values` as that dataclass, and a
-    set request handled in the two phases rclpy gives:
-
-    - on set: the changed fields of the request (arrays as tuples) replace those of `values`, and
-      `check(new, changes)` judges the whole request. It raises ConfigError (or TypeError) to refuse, the
-      reason naming the parameter, and nothing changes; otherwise it returns what the node derives from
-      the values (a resolved config, a task sequence, a loaded checkpoint), staged with them.
-    - after set: `values` becomes the staged ones and `apply(old, new, derived, names)` acts on them.
-
-    The node checks its start-up values itself (its own error then stops the start) and calls `watch`
-    once it is ready for set requests."""
+class NodeParameters(ParameterBinding[P, Any]):
+    """A node's parameters in the older form (ros/parameters.py's `SpecParameters` is the new one: one spec
+    dataclass, one check for start-up and run time): the fields of the dataclass instance `defaults`,
+    declared in field order with their `docs` description, `read_only`, an integer or floating-point range
+    from `ranges` and the `additional_constraints` text of `constraints` (a tuple-typed default is a string
+    array, its value a tuple); their current `values` as that dataclass. The node checks its start-up
+    values itself and calls `watch` once it is ready for set requests: `check(new, changes)` judges a whole
+    request (ConfigError or TypeError refuse it, the reason naming the parameter) and returns what the node
+    derives from the values, `apply(old, new, derived, names)` acts on an accepted one."""
 
     def __init__(self, node: Node, defaults: P, docs: Mapping[str, str],
                  ranges: Mapping[str, tuple[int, int] | tuple[float, float]] | None = None,
                  read_only: Collection[str] = (), constraints: Mapping[str, str] | None = None):
-        self.values: P = type(defaults)(**declare_parameters(node, defaults, docs, ranges, read_only, constraints))
-        # A misspelt key is refused before the node does anything with the defaults it would run on instead;
-        # `qos_overrides.*` exist only once the publishers and subscriptions do (run_node checks those).
-        check_undeclared(node, None, skip_prefix="qos_overrides.")
-        self._node = node
-        self._tuples = {f.name for f in dataclasses.fields(defaults) if isinstance(getattr(defaults, f.name), tuple)}
-        self._names = {f.name for f in dataclasses.fields(defaults)}
-        self._staged: tuple[P, Any] | None = None
-        self._check: Callable[[P, dict[str, Any]], Any] | None = None
-        self._apply: Callable[[P, P, Any, set[str]], None] | None = None
+        ranges, constraints = ranges or {}, constraints or {}
+        specs = [ParamSpec(f.name, getattr(defaults, f.name), docs[f.name], _bounds(getattr(defaults, f.name),
+                                                                                    ranges.get(f.name)),
+                           f.name in read_only, constraint=constraints.get(f.name, ""))
+                 for f in dataclasses.fields(defaults)]
+        super().__init__(node, type(defaults), specs)
 
     def watch(self, check: Callable[[P, dict[str, Any]], Any] | None = None,
-              apply: Callable[[P, P, Any, set[str]], None] | None = None) -> None:
-        self._check, self._apply = check, apply
-        self._node.add_on_set_parameters_callback(self._on_set)
-        self._node.add_post_set_parameters_callback(self._after_set)
+              apply: Callable[[P, P, Any, frozenset[str]], None] | None = None) -> None:
+        judge = None if check is None else lambda new, changed: check(new, {n: getattr(new, n) for n in changed})
+        self._watch(judge, apply)
 
-    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
-        self._staged = None   # (a request another callback of the node refused leaves nothing behind)
-        changes = {p.name: tuple(p.value or ()) if p.name in self._tuples else p.value
-                   for p in params if p.name in self._names}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            new = dataclasses.replace(self.values, **changes)
-            derived = self._check(new, changes) if self._check is not None else None
-        except (ConfigError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._staged = (new, derived)
-        return SetParametersResult(successful=True)
 
-    def _after_set(self, params: list[Parameter]) -> None:
-        if self._staged is None:
-            return
-        (new, derived), self._staged = self._staged, None
-        old, self.values = self.values, new
-        if self._apply is not None:
-            self._apply(old, new, derived, {p.name for p in params})
+def _bounds(default: Any, bounds: tuple[Any, Any] | None) -> tuple[Any, Any] | None:
+    """A range as the parameter's type has it (a double's bounds may be written as ints)."""
+    if bounds is None or not isinstance(default, float):
+        return bounds
+    return float(bounds[0]), float(bounds[1])
 
 
 # rclpy's refusals of a -p / --params-file value by a declared descriptor (range, type).

@@ -84,25 +84,16 @@ def _flatten(params: Mapping[str, Any], prefix: str = "") -> set[str]:
     return out
 
 
-# Each executable's parameters: the dataclass its NodeParameters declares (node module, class name).
-_NODE_PARAMETERS = {
-    "simulator": ("cugro_ros.ros.nodes.simulator", "SimulatorConfig"),
-    "collector": ("cugro_ros.ros.nodes.collector", "CollectorParams"),
-    "recorder": ("cugro_ros.ros.nodes.recorder", "RecorderParams"),
-    "learner": ("cugro_ros.runs.learner_setup", "LearnerParams"),
-    "policy": ("cugro_ros.ros.nodes.policy", "PolicyParams"),
-}
 # Declared by every rclpy node, or per endpoint once it exists (judged by the node itself at start-up).
 _EVERY_NODE = {"use_sim_time", "start_type_description_service"}
 
 
 def declared_parameters(executable: str) -> set[str]:
-    """The names the node `executable` declares (from its parameter dataclass; no node is built)."""
-    import dataclasses
-    import importlib
+    """The names the node `executable` declares (from its parameter spec; no node is built)."""
+    from cugro_ros.core.parameter_spec import parameter_specs
+    from cugro_ros.runs.node_parameters import NODE_PARAMETERS
 
-    module, cls = _NODE_PARAMETERS[executable]
-    return {f.name for f in dataclasses.fields(getattr(importlib.import_module(module), cls))} | _EVERY_NODE
+    return {s.name for s in parameter_specs(NODE_PARAMETERS[executable])} | _EVERY_NODE
 
 
 def undeclared_in_profile(profile) -> list[str]:

@@ -1,7 +1,8 @@
 """The learner node's parameters and what they resolve to, ROS-free: `LearnerParams` (declared by
-ros/nodes/learner.py, described in docs/pipeline.md) and `check_params`, which judges them as a whole
-(method, learner profile and overrides, a writable checkpoint directory that a run of this method and
-config may continue, dataset roots) and returns the learning setup. A refusal names the parameter.
+ros/nodes/learner.py through ros/parameters.py; its table in docs/interfaces.md is generated from it) and
+`check_params`, which judges them as a whole (method, learner profile and overrides, a writable checkpoint
+directory that a run of this method and config may continue, dataset roots) and returns the learning
+setup. A refusal names the parameter.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from cugro_ros.core.cugro.manifest import CheckpointError
-from cugro_ros.core.profiles import ConfigError
+from cugro_ros.core.cugro.methods import METHODS
+from cugro_ros.core.parameter_spec import param
+from cugro_ros.core.profiles import ConfigError, parse_overrides
 from cugro_ros.runs.learn_job import LearnJobError, load_learning_config
 from cugro_ros.runs.run_dir import incompatibility, stored_run
 
@@ -24,20 +27,34 @@ LEARNING_PARAMS = ("method", "config", "config_overrides", "checkpoint_dir", "se
 
 @dataclasses.dataclass(frozen=True)
 class LearnerParams:
-    method: str = "cugro"
-    config: str = "cpu"
-    config_overrides: tuple[str, ...] = ()
-    checkpoint_dir: str = "checkpoints"
-    dataset_roots: tuple[str, ...] = ("datasets",)
-    mode: str = "datasets"
-    learn_announced: bool = True
-    sequence_length: int = 0
-    stream_dir: str = ""
-    stream_idle_timeout_s: float = 5.0
-    stream_queue_depth: int = 10000
-    progress_period_s: float = 0.5
-    diagnostics_period_s: float = 1.0
-    tensorboard: bool = True
+    method: str = param("cugro", "the continual method (core/cugro/methods.py): cugro is the paper's (mu(a | s, k) "
+                        "where the profile says so), cugro_paper with mu(a | s) always; multitask is refused (not "
+                        "continual)", constraint=" | ".join(name for name, m in METHODS.items() if not m.joint))
+    config: str = param("cpu", "learner profile (config/learner_<name>.yaml: test, cpu, paper) or a YAML file")
+    config_overrides: tuple[str, ...] = param((), "KEY=VALUE overrides of the profile, e.g. ['critic.steps=500']; a "
+                                              "key another key overrides is refused")
+    checkpoint_dir: str = param("checkpoints", "run directory: task_NN/ checkpoints and the learner_state.json "
+                                "ledger; created, must be writable; an existing one is continued (its method and "
+                                "config must match)")
+    dataset_roots: tuple[str, ...] = param(("datasets",), "directories inside which dataset paths from messages are "
+                                           "accepted")
+    mode: str = param("datasets", "datasets: learn announced/requested dataset files; stream: also buffer the task "
+                      "and transition topics per task into dataset files and learn those", choices=MODES,
+                      read_only=True)
+    learn_announced: bool = param(True, "learn the files announced on `dataset` (false: explicit ~/learn requests "
+                                  "only)")
+    sequence_length: int = param(0, "known number of tasks (0: open-ended); the last one may skip the state model",
+                                 bounds=(0, 10**6))
+    stream_dir: str = param("", "stream mode: where buffered streams are written ('': CHECKPOINT_DIR/streams)")
+    stream_idle_timeout_s: float = param(5.0, "stream mode: a task's stream ends after this long without a "
+                                         "transition", bounds=(0.01, 3600.0))
+    stream_queue_depth: int = param(10000, "stream mode: KEEP_LAST depth of the RELIABLE transition subscription",
+                                    bounds=(1, 10**6), read_only=True)
+    progress_period_s: float = param(0.5, "seconds between ~/progress messages", bounds=(0.01, 60.0),
+                                     read_only=True)
+    diagnostics_period_s: float = param(1.0, "seconds between /diagnostics reports", bounds=(0.01, 3600.0),
+                                        read_only=True)
+    tensorboard: bool = param(True, "every phase's loss as TensorBoard scalars under CHECKPOINT_DIR/tensorboard/")
 
     @property
     def run_dir(self) -> Path:
@@ -50,25 +67,10 @@ class LearnerParams:
 
 
 
-def parse_overrides(items: tuple[str, ...]) -> dict[str, Any]:
-    from cugro_ros.core.cugro.config import parse_override
-
-    out = {}
-    for item in items:
-        try:
-            key, value = parse_override(item)
-        except ConfigError as exc:
-            raise ConfigError(f"config_overrides: {exc}") from None
-        out[key] = value
-    return out
-
-
-def check_params(p: LearnerParams) -> dict[str, Any]:
+def check_params(p: LearnerParams, changed: frozenset[str] = frozenset()) -> dict[str, Any]:
     """Validate the parameters as a whole; the reason names the parameter. Returns the resolved learning setup."""
     from cugro_ros.core.cugro.methods import get_method
 
-    if p.mode not in MODES:
-        raise ConfigError(f"mode must be one of {list(MODES)}, got '{p.mode}'")
     try:
         method = get_method(p.method)
     except ValueError as exc:
@@ -76,7 +78,7 @@ def check_params(p: LearnerParams) -> dict[str, Any]:
     if method.joint:
         raise ConfigError("method 'multitask' trains once on every dataset: not a continual method for the node "
                           "(use `cugro train --method multitask`)")
-    overrides = parse_overrides(p.config_overrides)
+    overrides = parse_overrides(p.config_overrides, "config_overrides")
     try:
         config = load_learning_config(p.config, overrides)
     except LearnJobError as exc:
@@ -102,6 +104,4 @@ def check_params(p: LearnerParams) -> dict[str, Any]:
             raise ConfigError(f"{problem}: use another checkpoint_dir")
     if not any(r for r in p.dataset_roots):
         raise ConfigError("dataset_roots must name at least one directory")
-    if not 0.01 <= p.stream_idle_timeout_s <= 3600.0:
-        raise ConfigError(f"stream_idle_timeout_s must be in [0.01, 3600], got {p.stream_idle_timeout_s}")
     return {"method": method.name, "config": config, "overrides": overrides}

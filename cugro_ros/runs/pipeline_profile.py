@@ -108,11 +108,12 @@ def learner_config(profile: PipelineProfile):
     """The learner node's config as the node builds it (its `config` profile under its `config_overrides`), so
     that `cugro pipeline` refuses a bad one, e.g. a key another key overrides, before any node starts."""
     from cugro_ros.core.cugro.config import load_config
-    from cugro_ros.runs.learner_setup import LearnerParams, parse_overrides
+    from cugro_ros.core.profiles import parse_overrides
+    from cugro_ros.runs.learner_setup import LearnerParams
 
     params = profile.params("learner")
     try:
-        overrides = parse_overrides(tuple(params.get("config_overrides") or ()))
+        overrides = parse_overrides(params.get("config_overrides") or (), "config_overrides")
         return load_config(params.get("config", LearnerParams.config), overrides)
     except ConfigError as exc:
         raise ConfigError(f"{profile.path}: learner config/config_overrides: {exc}") from None

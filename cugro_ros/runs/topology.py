@@ -55,6 +55,16 @@ def stop_groups() -> list[list[NodeSpec]]:
     return [[n for n in NODES if n.stop_group == g] for g in sorted({n.stop_group for n in NODES})]
 
 
+# Topic names, relative so that `--ros-args -r __ns:=/robot1` and remapping work (docs/interfaces.md); the
+# nodes use them as ros/common.py re-exports them, node parameter specs (runs/) as their defaults.
+TASK_TOPIC = "task"                # std_msgs/String, JSON TaskSpec, latched
+OBS_TOPIC = "observation"          # std_msgs/Float64MultiArray, one per step
+ACTION_TOPIC = "action"            # std_msgs/Float64MultiArray commands (ros2_control convention)
+TRANSITION_TOPIC = "transition"    # std_msgs/Float64MultiArray, labelled layout (core/transition.py)
+EPISODE_TOPIC = "episode_return"   # std_msgs/Float64MultiArray [episode, return, length]
+DATASET_TOPIC = "dataset"          # std_msgs/String, JSON announcement of a finished dataset, latched
+CHECKPOINT_TOPIC = "checkpoint"    # std_msgs/String, JSON announcement of a new checkpoint, latched
+
 # The two ROS-wide names the nodes use. In a namespaced pipeline they move into its namespace too, so
 # that two pipelines in one domain share no topic (each has its own simulator and so its own clock).
 GLOBAL_TOPICS = ("/clock", "/diagnostics")

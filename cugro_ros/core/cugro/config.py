@@ -23,7 +23,7 @@ from typing import Any
 from cugro_ros.core.diffusion.samplers import DEFAULT_SOLVER, DEFAULT_STEPS
 from cugro_ros.core.profiles import ConfigError, build_dataclass, find_profile
 
-__all__ = ["ConfigError", "CuGROConfig", "load_config", "parse_override"]
+__all__ = ["ConfigError", "CuGROConfig", "load_config"]
 
 POLICY_FRAMES = ("global", "task")
 BATCH_MODES = ("global", "per_rank")
@@ -510,19 +510,3 @@ def load_config(name_or_path: str | os.PathLike = "cpu", overrides: dict[str, An
     if not overrides:
         return config
     return config.overridden(overrides, dict.fromkeys(overrides, "override"), written)
-
-
-def parse_override(text: str) -> tuple[str, Any]:
-    """`critic.steps=200` -> ("critic.steps", 200); the value is parsed as YAML."""
-    import yaml
-
-    if "=" not in text:
-        raise ConfigError(f"override '{text}' must look like key=value")
-    key, value = text.split("=", 1)
-    parsed = yaml.safe_load(value)
-    if isinstance(parsed, str):   # YAML 1.1 leaves "1e-3" a string
-        try:
-            parsed = float(parsed)
-        except ValueError:
-            pass
-    return key.strip(), parsed
