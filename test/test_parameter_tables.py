@@ -25,7 +25,7 @@ from cugro_ros.runs.node_parameters import NODE_PARAMETERS
 
 PAGE = ROOT / "docs" / "interfaces.md"
 NODE_CLASSES = {"simulator": "SimulatorNode", "collector": "CollectorNode", "recorder": "RecorderNode",
-                "learner": "LearnerNode", "policy": "PolicyNode"}
+                "learner": "LearnerNode", "policy": "PolicyNode", "robot_recorder": "RobotRecorderNode"}
 ROS_OWN = {"use_sim_time", "start_type_description_service"}
 
 
@@ -65,7 +65,15 @@ def _expected(spec) -> dict[str, tuple]:
 @pytest.mark.parametrize("executable", list(NODE_PARAMETERS))
 def test_each_node_declares_exactly_its_spec(executable, rclpy_context, tmp_path):
     module = importlib.import_module(f"cugro_ros.ros.nodes.{executable}")
-    given = {"recorder": {"output_dir": str(tmp_path / "datasets")},
+    robot = {"io_mapping": str(tmp_path / "io.yaml"), "task_file": str(tmp_path / "arm.yaml"),
+             "output_dir": str(tmp_path / "datasets")}
+    (tmp_path / "io.yaml").write_text(
+        "observation: [{topic: /q, type: std_msgs/msg/Float64MultiArray, size: 2}]\n"
+        "action: {topic: /u, type: std_msgs/msg/Float64MultiArray, size: 1}\n"
+        "reward: {topic: /r, type: std_msgs/msg/Float64}\n")
+    (tmp_path / "arm.yaml").write_text("family: {name: arm, observation_size: 2, action_low: [-1], action_high: [1]}\n"
+                                       "tasks: [{params: {}}]\n")
+    given = {"recorder": {"output_dir": str(tmp_path / "datasets")}, "robot_recorder": robot,
              "learner": {"checkpoint_dir": str(tmp_path / "ckpt"), "config": "test"}}.get(executable, {})
     node = getattr(module, NODE_CLASSES[executable])(
         context=rclpy_context, parameter_overrides=[Parameter(k, value=v) for k, v in given.items()])

@@ -155,7 +155,16 @@ def test_policy_through_ros2_topic_pub_echo_param_and_service(tmp_path, run_dir)
             out = call("/policy/hold", "std_srvs/srv/SetBool", "{data: false}")
             assert "success=True" in out and "reloads resumed" in out, out
 
-        concurrently(seed, damaged_checkpoint, read_only, hold)
+        def in_effect() -> None:    # what each parameter shows is what the node acts on
+            out = param_set("/policy", "checkpoint", "''")
+            assert "Setting parameter failed" in out and "stays in service" in out, out
+            assert param_get("/policy", "checkpoint") == f"String value is: {run_dir}"
+            # started with no checkpoint_roots: the checkpoint's run directory is in effect, and shown
+            assert param_get("/policy", "checkpoint_roots") == f"String values are: ['{run_dir}']"
+            out = param_set("/policy", "task_index", "5")
+            assert "Setting parameter failed" in out and "task_index 5 is not learned" in out, out
+
+        concurrently(seed, damaged_checkpoint, read_only, hold, in_effect)
     except BaseException:
         policy.kill()
         raise
@@ -163,6 +172,15 @@ def test_policy_through_ros2_topic_pub_echo_param_and_service(tmp_path, run_dir)
         if observations is not None:
             observations.stop()
     stop_cleanly(policy)
+
+
+def test_policy_start_up_refuses_a_head_its_checkpoint_has_not_learned(tmp_path, run_dir):
+    """The same check as `ros2 param set` refuses at run time: exit 1, one line, before serving anything."""
+    done = shell(f"ros2 run cugro_ros policy --ros-args -p checkpoint:={run_dir} -p task_index:=5", cwd=tmp_path,
+                 timeout=60)
+    err = [line for line in done.stderr.splitlines() if line.strip() and not line.startswith("[ros2run]")]
+    assert done.returncode == 1 and len(err) == 1, done.stdout + done.stderr
+    assert "task_index 5 is not learned by" in err[0] and "(it knows tasks 0..1)" in err[0], err[0]
 
 
 def test_simulator_rate_params_and_services(tmp_path):

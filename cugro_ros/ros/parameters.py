@@ -211,10 +211,18 @@ class SpecParameters(ParameterBinding[P, D]):
     module docstring)."""
 
     def __init__(self, node: Node, spec: type[P], check: Callable[[P, frozenset[str]], Any] | None = None,
-                 apply: Callable[[P, P, Any, frozenset[str]], None] | None = None):
-        specs = parameter_specs(spec)
-        super().__init__(node, spec, specs)
-        self._check = check
+                 apply: Callable[[P, P, Any, frozenset[str]], None] | None = None, *, judge_now: bool = True):
+        """`judge_now=False`: the values are declared, and judged only when the node calls `start()` (the policy
+        makes its endpoints first, so that DDS discovery runs while its check loads the checkpoint)."""
+        self._spec_list = parameter_specs(spec)
+        super().__init__(node, spec, self._spec_list)
+        self._check, self._apply_later = check, apply
+        if judge_now:
+            self.start()
+
+    def start(self) -> None:
+        """Judge the start-up values (a refusal raises), set what the check puts in effect, then watch sets."""
+        specs, check, apply = self._spec_list, self._check, self._apply_later
         changed = frozenset(s.name for s in specs if getattr(self.values, s.name) != s.default)
         values, self.derived = self._judge(self.values, changed)     # a refusal stops the start
         shown = [self._parameter(s.name, getattr(values, s.name)) for s in specs

@@ -3,9 +3,8 @@ tables generated from them: one table per node in docs/interfaces.md, between ma
 (`cugro parameter-tables --docs docs/interfaces.md` rewrites them; a test fails when one is stale).
 ROS-free: `cugro pipeline` reads the specs to judge a profile before any node starts.
 
-The policy's and the recorder's specs are declared here, as data, until their nodes declare from them
-(ros/parameters.py) and the specs move beside their other non-ROS parts; a test checks that each equals
-what its node declares.
+The recorder's spec is declared here, as data, until its node declares from it (ros/parameters.py) and the
+spec moves beside its other non-ROS parts; a test checks that each spec equals what its node declares.
 """
 
 from __future__ import annotations
@@ -16,41 +15,10 @@ from cugro_ros.core.data.mcap_writer import COMPRESSIONS
 from cugro_ros.core.parameter_spec import markdown_table, param
 from cugro_ros.runs.learner_setup import LearnerParams
 from cugro_ros.runs.lockstep_collection import CollectorParams
+from cugro_ros.runs.policy_serving import PolicyParams
+from cugro_ros.runs.robot_recorder import RobotRecorderParams
 from cugro_ros.runs.simulator_setup import SimulatorParams
 from cugro_ros.runs.topology import DATASET_TOPIC, TASK_TOPIC, TRANSITION_TOPIC
-
-
-@dataclasses.dataclass(frozen=True)
-class PolicyParams:
-    checkpoint: str = param("", "checkpoint to serve: a task_NN/ directory or a run directory (its newest); setting "
-                            "it loads it (hot reload)")
-    checkpoint_roots: tuple[str, ...] = param((), "directories inside which checkpoints from announcements are "
-                                              "accepted (empty: the run directory of `checkpoint`, if set)")
-    follow_announcements: bool = param(True, "load every checkpoint announced on `checkpoint`")
-    task_index: int = param(-1, "-1: the head comes from the task topic; >= 0: always act with this task's head",
-                            bounds=(-1, 10**6))
-    seed: int = param(0, "seed of the acting draws; reseeded to seed + 7919 k at every task message (head k)",
-                      bounds=(0, 2**31 - 1))
-    deterministic: bool = param(False, "arg-max over the candidates instead of the softmax draw")
-    acting_steps: int = param(0, "diffusion solver steps per decision (0: the checkpoint's acting.steps)",
-                              bounds=(0, 10**4))
-    num_candidates: int = param(0, "candidate actions per decision (0: the checkpoint's acting.num_candidates)",
-                                bounds=(0, 10**5))
-    acting_candidates: str = param("", "where the candidates come from: diffusion (the ODE), iqn (the one-pass "
-                                   "model, if the checkpoint was trained with one_pass.enabled) or '' (the "
-                                   "checkpoint's)")   # the node's check_params judges it (choices: when it migrates)
-    shared_candidates: int = param(-1, "how many of the candidates come from the shared mu(a | s) "
-                                   "(acting.shared_candidates, ours; needs a checkpoint trained with "
-                                   "behavior.condition_dropout > 0; -1: the checkpoint's)", bounds=(-1, 10**5))
-    torch_threads: int = param(1, "torch threads for acting", bounds=(0, 256), read_only=True)
-    publish_decision_time: bool = param(False, "also publish each decision's time (ms, std_msgs/Float64) on "
-                                        "~/decision_time, after its action (for latency measurements)",
-                                        read_only=True)
-    diagnostics_period_s: float = param(1.0, "seconds between /diagnostics reports", bounds=(0.01, 3600.0),
-                                        read_only=True)
-    io_mapping: str = param("", "a mapping file (docs/mapping.md): observations from the robot's standard topics, "
-                            "actions as its standard command; empty: the observation and action topics",
-                            read_only=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,7 +53,8 @@ class RecorderParams:
 
 # Each executable's parameters, in the order of docs/interfaces.md.
 NODE_PARAMETERS: dict[str, type] = {"simulator": SimulatorParams, "collector": CollectorParams,
-                                    "recorder": RecorderParams, "learner": LearnerParams, "policy": PolicyParams}
+                                    "recorder": RecorderParams, "learner": LearnerParams, "policy": PolicyParams,
+                                    "robot_recorder": RobotRecorderParams}
 DOCS_PAGE = "docs/interfaces.md"
 
 
