@@ -234,9 +234,10 @@ def test_extraction_strips_comments_but_not_quoted_hashes():
 
 
 @requires_ros2
-def test_readme(page, work, tmp_path):
+def test_getting_started_md(page, work, tmp_path):
     # The apt path's colcon workspace is this checkout: src/cugro_ros/ is the repository root.
-    doc = page("README.md", {"src/cugro_ros/": f"{ROOT}/", "/path/to/checkpoint": str(work / "runs" / "ckpt")})
+    doc = page("docs/getting-started.md", {"src/cugro_ros/": f"{ROOT}/",
+                                           "/path/to/checkpoint": str(work / "runs" / "ckpt")})
     sim = doc.start("ros2 run cugro_ros simulator", tmp_path / "ws")
     policy = doc.start("ros2 run cugro_ros policy", tmp_path / "ws")
     up(sim, policy, nodes=("/simulator", "/policy"))
@@ -387,6 +388,7 @@ def test_scale_out_md(page, work, tmp_path):
     doc.check_all_ran()
 
 
-SCENARIOS = {"README.md": test_readme, "docs/simulator.md": test_simulator_md, "docs/collection.md": test_collection_md,
-             "docs/datasets.md": test_datasets_md, "docs/pipeline.md": test_pipeline_md,
-             "docs/interfaces.md": test_interfaces_md, "docs/scale-out.md": test_scale_out_md}
+SCENARIOS = {"docs/getting-started.md": test_getting_started_md, "docs/simulator.md": test_simulator_md,
+             "docs/collection.md": test_collection_md, "docs/datasets.md": test_datasets_md,
+             "docs/pipeline.md": test_pipeline_md, "docs/interfaces.md": test_interfaces_md,
+             "docs/scale-out.md": test_scale_out_md}

@@ -9,8 +9,8 @@ HELP = "paired per-run differences of a method between two benchmark aggregates 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("base", help="aggregate.json (or its benchmark directory) of the reference setting")
-    parser.add_argument("variant", help="aggregate.json (or its benchmark directory) of the changed setting")
+    parser.add_argument("base", help="aggregate.json[.gz] (or its benchmark directory) of the reference setting")
+    parser.add_argument("variant", help="aggregate.json[.gz] (or its benchmark directory) of the changed setting")
     parser.add_argument("--method", default="cugro", help="method compared (default: %(default)s)")
     parser.add_argument("--variant-method", default=None,
                         help="the variant's method when it differs (e.g. cugro against cugro_paper)")
@@ -22,7 +22,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     import sys
     from pathlib import Path
 
@@ -33,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
         format_comparison,
     )
     from cugro_ros.core.evaluation.report import write_json
+    from cugro_ros.core.files import read_json
 
     docs = []
     for given in (args.base, args.variant):
@@ -40,8 +40,8 @@ def run(args: argparse.Namespace) -> int:
         if path.is_dir():
             path = path / "aggregate.json"
         try:
-            docs.append((path, json.loads(path.read_text())))
-        except (OSError, json.JSONDecodeError) as exc:
+            docs.append((path, read_json(path)))   # aggregate.json, or aggregate.json.gz beside it
+        except (OSError, ValueError) as exc:
             print(f"cugro results-compare: {path}: not a readable aggregate ({exc})", file=sys.stderr)
             return 2
     (base_path, base), (variant_path, variant) = docs

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from cugro_ros.commands.arguments import rewrite_generated
+
 NAME = "results-summary"
 HELP = ("print the results table of a summary file (benchmark-continual --summary); --readme rewrites the "
         "README's generated block")
@@ -23,10 +25,11 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from cugro_ros.core.evaluation.aggregate import format_summary_table, replace_readme_table
+    from cugro_ros.core.files import read_json
 
     path = Path(args.summary)
     try:
-        summary = json.loads(path.read_text())
+        summary = read_json(path)   # or path.gz
         table = format_summary_table(summary)
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         print(f"cugro results-summary: {path}: not a readable results summary ({type(exc).__name__}: {exc})",
@@ -35,19 +38,8 @@ def run(args: argparse.Namespace) -> int:
     if args.readme is None:
         print(table)
         return 0
-    readme = Path(args.readme)
-    try:
-        text = readme.read_text()
-        new = replace_readme_table(text, table)
-    except (OSError, ValueError) as exc:
-        print(f"cugro results-summary: {readme}: {exc}", file=sys.stderr)
-        return 2
-    if args.check:
-        if new != text:
-            print(f"cugro results-summary: {readme}'s table is not the one {path} gives; run "
-                  f"`cugro results-summary --readme {readme}`", file=sys.stderr)
-            return 1
-        return 0
-    readme.write_text(new)
-    print(f"{readme}: table from {path} ({len(summary['families'])} families)")
-    return 0
+    code = rewrite_generated(Path(args.readme), lambda text: replace_readme_table(text, table), args.check,
+                             f"cugro results-summary --readme {args.readme}", f"table is not the one {path} gives")
+    if code == 0 and not args.check:
+        print(f"{args.readme}: table from {path} ({len(summary['families'])} families)")
+    return code

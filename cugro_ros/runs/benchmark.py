@@ -32,6 +32,7 @@ from cugro_ros.core.cugro.methods import Method
 from cugro_ros.core.data import DatasetError
 from cugro_ros.core.evaluation.aggregate import aggregate, format_aggregate_table, plot_aggregate
 from cugro_ros.core.evaluation.report import format_table, plot_results, results_document, write_json
+from cugro_ros.core.files import json_file, read_json
 from cugro_ros.core.progress import ProgressLog
 from cugro_ros.core.tasks import TaskSpec, reference_tasks
 from cugro_ros.runs.method_evaluation import MethodEvaluator, dataset_summary
@@ -126,10 +127,10 @@ def kept_methods(path: Path, doc: Mapping[str, Any], log: ProgressLog) -> dict[s
     config, evaluation): kept until this run replaces them, so a method trained by another process, or not
     yet finished by this one, stays. Of another run: none, and the log says which keys differ (each
     method's own OUT/<method>/results.json stays)."""
-    if not path.is_file():
+    if json_file(path) is None:
         return {}
     try:
-        old = json.loads(path.read_text())
+        old = read_json(path)   # results.json, or results.json.gz (as the results archive stores it)
     except (OSError, ValueError) as e:
         log.info(f"{path}: not readable ({e}); its methods are not kept (each has OUT/<method>/results.json)")
         return {}
@@ -177,10 +178,8 @@ def run_seeds(family: str, num_tasks: int, config: CuGROConfig, methods: Sequenc
                 log.info(f"=== {family}: run {label} ({len(methods)} method(s))")
                 docs[label] = run_benchmark(family, num_tasks, config.replace(seed=s), methods, run_dir, data,
                                             collect_profile, collect_jobs, c, log, tensorboard)
-            elif (run_dir / "results.json").is_file():
-                import json
-
-                docs[label] = json.loads((run_dir / "results.json").read_text())
+            elif json_file(run_dir / "results.json") is not None:   # or results.json.gz (copied from the archive)
+                docs[label] = read_json(run_dir / "results.json")
             else:
                 log.info(f"run {label}: no results.json yet, left out of the aggregate")
                 continue
