@@ -1,5 +1,6 @@
 """Writing files so that a reader never sees half of one: a temporary file beside it, then a rename;
-reading a JSON file that may be stored gzipped (the results archive keeps per-run files as `.json.gz`)."""
+reading a JSON file that may be stored gzipped (the results archive keeps per-run files as `.json.gz`);
+reading a user's YAML file with every failure one error naming it."""
 
 from __future__ import annotations
 
@@ -46,3 +47,18 @@ def read_json(path: str | os.PathLike) -> Any:
     else:
         text = found.read_text()
     return json.loads(text)
+
+
+def read_yaml(path: str | os.PathLike, what: str, error: type[ValueError] = ValueError) -> Any:
+    """The YAML document (safe loader) of the `what` file at `path` (e.g. "task file"); `error` naming the file
+    when it cannot be read or parsed."""
+    import yaml
+
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            return yaml.safe_load(f)
+    except OSError as exc:
+        raise error(f"cannot read {what} '{path}': {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{what} '{path}' is not valid YAML: {' '.join(str(exc).split())}") from None

@@ -38,8 +38,7 @@ import os
 from collections.abc import Iterable
 from typing import Any
 
-import yaml
-
+from cugro_ros.core.files import read_yaml
 from cugro_ros.core.tasks import (
     DEFAULT_HORIZON,
     TaskSpec,
@@ -117,14 +116,7 @@ def _parse_entry(entry: Any, position: int, family: Any, horizon: int, where: st
 def load_task_file(path: str | os.PathLike) -> list[TaskSpec]:
     """Read a task file (YAML, safe loader); errors name the file and entry."""
     path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f)
-    except OSError as exc:
-        raise TaskSpecError(f"cannot read task file '{path}': {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise TaskSpecError(f"task file '{path}' is not valid YAML: {exc}") from None
-    return parse_task_sequence(data, f"task file '{path}'")
+    return parse_task_sequence(read_yaml(path, "task file", TaskSpecError), f"task file '{path}'")
 
 
 def resolve_task_file(name: str, search_dirs: Iterable[str | os.PathLike]) -> str:

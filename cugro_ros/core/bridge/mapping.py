@@ -134,17 +134,9 @@ class IOMapping:
 
 def load_mapping(path: str | os.PathLike) -> IOMapping:
     """Read and check a mapping file (YAML, safe loader)."""
-    import yaml
+    from cugro_ros.core.files import read_yaml
 
-    path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f)
-    except OSError as exc:
-        raise MappingError(f"cannot read mapping file '{path}': {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise MappingError(f"mapping file '{path}' is not valid YAML: {' '.join(str(exc).split())}") from None
-    return parse_mapping(data, path)
+    return parse_mapping(read_yaml(path, "mapping file", MappingError), os.fspath(path))
 
 
 def parse_mapping(data: Any, source: str) -> IOMapping:
@@ -230,8 +222,7 @@ def _action_sink(data: Any, source: str, where: str) -> ActionSink:
 
 
 def _reward(data: Any, source: str, where: str) -> RewardSource:
-    from cugro_ros.core.families.definition import check_importable_name
-    from cugro_ros.core.families.params import TaskSpecError
+    from cugro_ros.core.code_reference import check_importable_name
 
     _check_keys(data, REWARD_KEYS, source, where)
     if (data.get("topic") is None) == (data.get("function") is None):
@@ -242,10 +233,7 @@ def _reward(data: Any, source: str, where: str) -> RewardSource:
         ref = data["function"]
         if not isinstance(ref, str) or not _REFERENCE.match(ref):
             raise MappingError(f"{source}: {where}.function: must be 'module:function', got {ref!r}")
-        try:
-            check_importable_name(ref, f"{source}: {where}", "function")
-        except TaskSpecError as exc:   # its wording speaks of a family's code: this is the mapping's
-            raise MappingError(str(exc).replace("a family's code", "a reward function")) from None
+        check_importable_name(ref, f"{source}: {where}", "function", MappingError)
         return RewardSource(function=ref)
     topic = _topic(data, source, where)
     type_name = _type(data, REWARD_TYPES, "a reward", source, where)

@@ -1,19 +1,18 @@
 """A mapping's reward function 'module:function', imported only when transitions are assembled.
 
 The mapping's check refused the standard library and private names before anything was imported
-(families/definition.py's rule); here the module is imported and the attribute must be a function,
+(core/code_reference.py); here the module is imported and the attribute must be a function,
 called fn(obs, action, next_obs) -> float with float64 vectors.
 """
 
 from __future__ import annotations
 
-import importlib
-import inspect
 from collections.abc import Callable
 
 import numpy as np
 
 from cugro_ros.core.bridge.mapping import IOMapping, MappingError
+from cugro_ros.core.code_reference import import_reference
 
 RewardFunction = Callable[[np.ndarray, np.ndarray, np.ndarray], float]
 
@@ -26,20 +25,7 @@ def load_reward_function(mapping: IOMapping) -> RewardFunction:
     """Import the mapping's reward.function; MappingError naming the file and key when that fails."""
     ref = mapping.reward.function if mapping.reward is not None else ""
     where = f"{mapping.source}: reward.function '{ref}'"
-    module_name, _, attribute = ref.partition(":")
-    try:
-        obj = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        raise MappingError(f"{where} cannot be imported: no module named '{exc.name}'") from None
-    except Exception as exc:  # noqa: BLE001 - a user module failing at import is reported, not raised through
-        raise MappingError(f"{where}: importing {module_name} failed: {type(exc).__name__}: {exc}") from None
-    for part in attribute.split("."):
-        if not hasattr(obj, part):
-            raise MappingError(f"{where}: module {module_name} has no attribute '{attribute}'")
-        obj = getattr(obj, part)
-    if not inspect.isfunction(obj):
-        raise MappingError(f"{where} must be a function, got {type(obj).__name__}")
-    return obj
+    return import_reference(ref, where, MappingError)
 
 
 def call_reward(fn: RewardFunction, ref: str, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> float:

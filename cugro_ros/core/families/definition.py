@@ -27,14 +27,12 @@ library nor a private attribute, and must be a Python function (an env factory m
 from __future__ import annotations
 
 import functools
-import importlib
-import inspect
 import json
 import re
-import sys
 from dataclasses import dataclass
 from typing import Any
 
+from cugro_ros.core import code_reference
 from cugro_ros.core.families.family import RobotSpaces, TaskFamily, env_reward
 from cugro_ros.core.families.params import (
     ScalarParam,
@@ -69,37 +67,14 @@ class CodeReference:
 
 
 def check_importable_name(ref: str, where: str, key: str) -> str:
-    """Refuse a reference into the standard library or a private name before anything is imported."""
-    module, _, attribute = ref.partition(":")
-    top = module.split(".")[0]
-    if top in sys.stdlib_module_names or top == "builtins":
-        raise TaskSpecError(f"{where}: {key} '{ref}' names the standard library; a family's code "
-                            "must come from its own module")
-    if any(part.startswith("_") for part in (*module.split("."), *attribute.split("."))):
-        raise TaskSpecError(f"{where}: {key} '{ref}' names a private module or attribute")
-    return ref
+    return code_reference.check_importable_name(ref, where, key, TaskSpecError)
 
 
 @functools.lru_cache(maxsize=256)
 def _resolve(ref: str, family: str, key: str, provided_by: str) -> Any:
-    module_name, _, attribute = ref.partition(":")
-    where = f"family {family}: {key} '{ref}'"
-    try:
-        obj: Any = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        hint = f" (the family comes from {provided_by}: install it)" if provided_by else ""
-        raise TaskSpecError(f"{where} cannot be imported: no module named '{exc.name}'{hint}") from None
-    except Exception as exc:  # noqa: BLE001 - a user module failing at import is reported, not raised through
-        raise TaskSpecError(f"{where}: importing {module_name} failed: {type(exc).__name__}: {exc}") from None
-    for part in attribute.split("."):
-        if not hasattr(obj, part):
-            raise TaskSpecError(f"{where}: module {module_name} has no attribute '{attribute}'")
-        obj = getattr(obj, part)
-    allowed = inspect.isfunction(obj) or (key == "env_factory" and inspect.isclass(obj))
-    if not allowed:
-        what = "a function or a class" if key == "env_factory" else "a function"
-        raise TaskSpecError(f"{where} must be {what}, got {type(obj).__name__}")
-    return obj
+    hint = f" (the family comes from {provided_by}: install it)" if provided_by else ""
+    return code_reference.import_reference(ref, f"family {family}: {key} '{ref}'", TaskSpecError,
+                                           classes=key == "env_factory", missing_hint=hint)
 
 
 def canonical_definition(data: Any, where: str) -> dict[str, Any]:
