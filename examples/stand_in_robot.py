@@ -7,7 +7,7 @@
     /episode_end                    std_msgs/Bool               true after the last step of an episode
 
 Every 1/rate s it applies the newest command and steps the pendulum, publishing the step's reward, the
-new joint state and, when the episode is over, an episode end (the next tick publishes the reset state).
+new joint state and, when the episode is over, an episode end and at once the reset state.
 Without a command newer than --command-timeout it holds still and publishes its state again. Plain
 rclpy with default QoS and nothing of cugro_ros: it stands for the lab's robot driver, which the suite
 must work with as it is.
@@ -89,6 +89,7 @@ class StandInRobot(Node):
             self.episode += 1
             self.counts["episodes"] += 1
             self.reset_pending = True
+            self.tick()                               # the reset state at once, as a driver publishes it
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -242,7 +242,7 @@ def test_the_report_counts_what_the_scenario_built(robot, tmp_path):
     root, bag, _ = robot
     spec = load_task_file(root / "task.yaml")[0]
     report = import_bag(bag, load_mapping(root / "mapping.yaml"), spec, tmp_path / "a.mcap", random_return=-3.0)
-    assert report["dropped"] == {reason: DROPPED.get(reason, 0) for reason in DROP_REASONS}
+    assert report["dropped"] == {reason: DROPPED.get(reason, 0) for reason in (*DROP_REASONS, "superseded")}
     assert (report["steps"], report["transitions"], report["episodes"], report["gaps"]) == (28, 21, 5, 1)
     assert report["messages"] == {JS: 30, IMU: 26, CMD: 28, REWARD: 27, END: 3}
     assert report["bad_messages"] == {JS: 1, IMU: 0, CMD: 0, REWARD: 0, END: 0}
@@ -260,7 +260,7 @@ def test_header_time_gives_the_same_transitions_when_stamps_equal_log_times(robo
     spec = load_task_file(root / "task.yaml")[0]
     mapping = parse_mapping({**MAPPING, "time": "header"}, "header.yaml")
     report = import_bag(bag, mapping, spec, tmp_path / "h.mcap")
-    assert report["dropped"] == {reason: DROPPED.get(reason, 0) for reason in DROP_REASONS}
+    assert report["dropped"] == {reason: DROPPED.get(reason, 0) for reason in (*DROP_REASONS, "superseded")}
     assert np.array_equal(read_dataset(tmp_path / "h.mcap").next_obs, expected(s)["next_obs"])
 
 
@@ -423,6 +423,17 @@ def test_one_reward_message_may_serve_two_steps_and_an_end_with_no_step_to_end_i
         (1.0, 9.0, 2.0, False, False), (2.0, 9.0, 3.0, False, False), (3.0, 8.0, 3.0, True, False)]
     assert (counts["episode_ends"], counts["episode_ends_unattached"], counts["episodes"]) == (1, 2, 1)
     assert counts["dropped"]["end_of_data"] == 1
+
+
+def test_a_command_superseded_before_the_next_state_or_reward_is_dropped_without_a_cut():
+    a = TransitionAssembler(parse_mapping(SMALL, "small.yaml"))
+    _feed(a, [(0.99, "/x", 1.0), (1.0, "/a", 0.1), (1.001, "/a", 0.15),     # answered twice: the newest counts
+              (1.02, "/r", 9.0), (1.03, "/x", 2.0), (1.04, "/a", 0.2), (1.05, "/r", 8.0), (1.06, "/x", 3.0),
+              (1.07, "/a", 0.3)])
+    counts = a.finish()
+    assert [(t.obs[0], t.action[0], t.reward, t.next_obs[0], t.episode) for t in a.transitions] == [
+        (1.0, 0.15, 9.0, 2.0, 0), (2.0, 0.2, 8.0, 3.0, 0)]
+    assert counts["dropped"]["superseded"] == 1 and counts["episodes"] == 1
 
 
 def test_an_episode_end_is_a_truncation_unless_its_kind_says_terminated():

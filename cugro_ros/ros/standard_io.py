@@ -67,7 +67,7 @@ class StandardIO:
     `rejected` (the node's own counter, so that its diagnostics report them beside its other reasons)."""
 
     def __init__(self, node: Node, mapping: IOMapping, on_observation: Callable[[np.ndarray, float], None],
-                 rejected: Counter[str]):
+                 rejected: Counter[str], on_message: Callable[[str, Any, float], None] | None = None):
         self.node = node
         self.mapping = mapping
         self.assembler = ObservationAssembler(mapping)
@@ -75,6 +75,7 @@ class StandardIO:
         for reason in INPUT_REJECT_REASONS:
             rejected.setdefault(reason, 0)
         self._on_observation = on_observation
+        self._on_message_seen = on_message      # every source message too (a collector learns from them)
         self._trigger = mapping.observation[0].topic
         types: dict[str, str] = {}
         for source in mapping.observation:
@@ -100,13 +101,26 @@ class StandardIO:
         sink = self.mapping.action
         return f"observation from {sources}; commands on {sink.topic} ({sink.type.rsplit('/', 1)[-1]})"
 
+    def subscribe_others(self, callback: Callable[[str, Any, float], None]) -> None:
+        """Also subscribe to the mapping's action, reward and episode-end topics (what transitions are made of:
+        the command as the robot receives it), each message given to `callback(topic, msg, receipt time)`."""
+        sources = {s.topic for s in self.mapping.observation}
+        for topic, type_name in self.mapping.topics():
+            if topic not in sources:
+                self.node.create_subscription(message_class(type_name, f"{self.mapping.source}: {topic}"), topic,
+                                              lambda msg, t=topic: callback(t, msg, self._now_s()),
+                                              common.CONTROL_QOS)
+
     def _now_s(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def _on_message(self, topic: str, msg: Any) -> None:
         start = time.perf_counter()
+        now = self._now_s()
+        if self._on_message_seen is not None:
+            self._on_message_seen(topic, msg, now)
         try:
-            self.assembler.update(topic, msg, self._now_s())   # the receipt time; `time: header` uses the stamp
+            self.assembler.update(topic, msg, now)   # the receipt time; `time: header` uses the stamp
         except FieldError as exc:
             self.rejected["bad_input"] += 1
             self.node.get_logger().warning(f"input refused on {topic}: {exc}", throttle_duration_sec=1.0)

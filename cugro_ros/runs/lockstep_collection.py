@@ -67,6 +67,12 @@ class CollectorParams:
                                         read_only=True)
     log_period_s: float = param(10.0, "seconds between progress log lines (steps/s, return, ETA)",
                                 bounds=(0.1, 3600.0))
+    io_mapping: str = param("", "collect on a robot: the mapping file of its standard topics (docs/mapping.md; "
+                            "a reward is required); the agent acts on them and learns from the transitions they "
+                            "make; '': lockstep with the simulator node", read_only=True)
+    task_file: str = param("", "with io_mapping: the task file whose task the robot performs (a robot family)",
+                           read_only=True)
+    task_index: int = param(0, "with io_mapping: which task of task_file", bounds=(0, 10_000), read_only=True)
 
 
 def check_params(p: CollectorParams, changed: frozenset[str] = frozenset()) -> CollectConfig:
@@ -75,8 +81,20 @@ def check_params(p: CollectorParams, changed: frozenset[str] = frozenset()) -> C
         config = load_profile(p.profile)
     except ConfigError as exc:
         raise ConfigError(f"profile: {exc}") from None
-    return config.replace(steps=p.steps_per_task or None, agent=p.agent or None,
-                          warmup_steps=None if p.warmup_steps < 0 else p.warmup_steps)
+    config = config.replace(steps=p.steps_per_task or None, agent=p.agent or None,
+                            warmup_steps=None if p.warmup_steps < 0 else p.warmup_steps)
+    if p.io_mapping:
+        robot_task(p)                     # the mapping and the task fit, or the start is refused here
+    elif p.task_file or p.task_index:
+        raise ConfigError("task_file and task_index apply with io_mapping only (the simulator names the tasks)")
+    return config
+
+
+def robot_task(p: CollectorParams):
+    """(mapping, spec) of a robot collection; ConfigError naming the parameter."""
+    from cugro_ros.runs.robot_recorder import load_robot_task
+
+    return load_robot_task(p.io_mapping, p.task_file, p.task_index)
 
 
 @dataclasses.dataclass

@@ -44,28 +44,35 @@ class RobotRecorderSetup:
     path: Path
 
 
-def check_robot_recorder(p: RobotRecorderParams, changed: frozenset[str]) -> RobotRecorderSetup:
-    """The mapping and task the parameters name, checked against each other; ConfigError naming the parameter."""
-    for name in ("io_mapping", "task_file"):
-        if not getattr(p, name):
+def load_robot_task(io_mapping: str, task_file: str, task_index: int) -> tuple[IOMapping, TaskSpec]:
+    """The mapping and the task a robot's data belong to, checked against each other (the robot_recorder's
+    and the robot collector's parameters); ConfigError naming the parameter."""
+    for name, value in (("io_mapping", io_mapping), ("task_file", task_file)):
+        if not value:
             raise ConfigError(f"{name} is required")
-        if not Path(getattr(p, name)).is_file():
-            raise ConfigError(f"{name}: '{getattr(p, name)}' not found (working directory {Path.cwd()})")
+        if not Path(value).is_file():
+            raise ConfigError(f"{name}: '{value}' not found (working directory {Path.cwd()})")
     try:
-        mapping = load_mapping(p.io_mapping)
+        mapping = load_mapping(io_mapping)
     except MappingError as exc:
         raise ConfigError(f"io_mapping: {exc}") from None
     try:
-        tasks = load_task_file(p.task_file)
+        tasks = load_task_file(task_file)
     except TaskSpecError as exc:
         raise ConfigError(f"task_file: {exc}") from None
-    if p.task_index >= len(tasks):
-        raise ConfigError(f"task_index {p.task_index}: {p.task_file} has {len(tasks)} task(s)")
-    spec = tasks[p.task_index]
+    if task_index >= len(tasks):
+        raise ConfigError(f"task_index {task_index}: {task_file} has {len(tasks)} task(s)")
+    spec = tasks[task_index]
     try:
         check_fits(mapping, spec)
     except (MappingError, TaskSpecError) as exc:
         raise ConfigError(f"io_mapping/task_file: {exc}") from None
+    return mapping, spec
+
+
+def check_robot_recorder(p: RobotRecorderParams, changed: frozenset[str]) -> RobotRecorderSetup:
+    """The parameters' mapping, task and file (the start-up check: every parameter is read-only)."""
+    mapping, spec = load_robot_task(p.io_mapping, p.task_file, p.task_index)
     name = f"task{spec.index:03d}_{spec.family}_{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     return RobotRecorderSetup(mapping, spec, Path(p.output_dir) / name)
 

@@ -22,6 +22,10 @@ a bag: the log time), or header.stamp under `time: header` for a type that has a
 - A message that does not give the mapped values (FieldError: a missing joint, a wrong length, NaN) is
   counted per topic in `bad_messages`: an observation source keeps its previous good message (which
   ages), a bad action drops its step (`bad_action`), a bad reward message is skipped.
+- A command followed by another before any new state (a message of the first observation source) or
+  reward is `superseded`: a forward controller applies the newest command, so the robot never carried
+  it out (a controller that answered one state twice; its answer to an episode's final state when the
+  reset state follows at once). It is dropped and counted, and cuts no episode.
 
 A step with several reasons counts under the first in DROP_REASONS. Messages must be fed in time order;
 under `time: header` each is held `reorder_s` of receipt time (default tolerance_s) and put back in
@@ -48,6 +52,7 @@ from cugro_ros.core.finite import FLOAT32_MAX
 END_REQUEST = "<end_episode>"    # the pseudo-topic of an episode end asked for by a call (end_episode)
 DROP_REASONS = ("bad_action", "observation_missing", "observation_stale", "reward_missing", "reward_invalid",
                 "next_observation", "gap", "end_of_data")
+SUPERSEDED = "superseded"   # counted under `dropped` too, but it cuts no episode
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,8 @@ class TransitionAssembler:
         self._types = dict(mapping.topics())
         self._obs = ObservationAssembler(mapping, max_age_s=mapping.tolerance_s)
         self._obs_topics = set(self._obs.topics)
+        self._state_topic = mapping.observation[0].topic   # its messages are the robot's state updates
+        self._last_news = -math.inf      # the time of the last state update or reward message
         self._action = mapping.action.as_source()
         reward = mapping.reward
         self._reward = ObservationSource(reward.topic, reward.type, (reward.field,), size=1) if reward.topic else None
@@ -116,7 +123,8 @@ class TransitionAssembler:
         self.counts: dict[str, Any] = {
             "messages": dict.fromkeys(topics, 0), "bad_messages": dict.fromkeys(topics, 0),
             "late_messages": dict.fromkeys(topics, 0), "steps": 0, "transitions": 0, "episodes": 0,
-            "dropped": dict.fromkeys(DROP_REASONS, 0), "gaps": 0, "episode_ends": 0, "episode_ends_unattached": 0,
+            "dropped": dict.fromkeys((*DROP_REASONS, SUPERSEDED), 0), "gaps": 0, "episode_ends": 0,
+            "episode_ends_unattached": 0,
         }
 
     # ---- input ----------------------------------------------------------------------------------------
@@ -176,6 +184,8 @@ class TransitionAssembler:
     def _process(self, topic: str, msg: Any, t: float) -> None:
         self._clock = t
         self._expire_rewards(t)
+        if topic == self._state_topic or (self._reward is not None and topic == self._reward.topic):
+            self._last_news = t
         if topic in self._obs_topics:
             try:
                 self._obs.update(topic, msg, t)
@@ -191,6 +201,13 @@ class TransitionAssembler:
 
     def _on_action(self, msg: Any, t: float) -> None:
         self.counts["steps"] += 1
+        prev = self._last
+        if prev is not None and not prev.next_done and self._last_news <= prev.time_s:
+            # A command the robot never carried out: a newer one came before its next state or reward, and a
+            # forward controller applies the newest (a controller answering the same state twice, a reset).
+            self._open.remove(prev)
+            self._last = None
+            self.counts["dropped"][SUPERSEDED] += 1
         step = _Step(t, reward_done=self._reward_fn is not None)
         try:
             step.action = extract(self._action, msg)

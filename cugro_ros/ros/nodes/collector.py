@@ -49,9 +49,21 @@ class CollectorNode(Node):
             raise
         torch.set_num_threads(1)
 
-        self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
         self._done_pub = self.create_publisher(String, DONE_TOPIC, common.LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.robot = None
+        if self.params.values.io_mapping:   # on a robot's own topics (ros/robot_collection.py), not in lockstep
+            from cugro_ros.ros.robot_collection import RobotCollector
+
+            try:
+                self.robot = RobotCollector(self, self.params.values, self._config,
+                                            lambda report: self._done_pub.publish(common.json_msg(report)))
+            except Exception:
+                self.destroy_node()
+                raise
+            common.wall_timer(self, POLL_PERIOD_S, self.robot.poll)
+            return
+        self._action_pub = self.create_publisher(Float64MultiArray, common.ACTION_TOPIC, common.CONTROL_QOS)
         self.create_subscription(String, common.TASK_TOPIC, self._on_task, common.LATCHED_QOS,
                                  qos_overriding_options=QoSOverridingOptions.with_default_policies())
         # VOLATILE: compatible with any reliable publisher; a lockstep simulator resends to a late joiner.
@@ -78,7 +90,8 @@ class CollectorNode(Node):
     @property
     def finished(self) -> bool:
         """The collection is over and `exit_when_done`: main() stops spinning."""
-        return self.collection.over and self.params.values.exit_when_done
+        over = self.robot.over if self.robot is not None else self.collection.over
+        return over and self.params.values.exit_when_done
 
     def _on_parameters(self, old: CollectorParams, new: CollectorParams, _config: CollectConfig,
                        names: frozenset[str]) -> None:
