@@ -1,6 +1,6 @@
 # Pipeline profile `quick`: 3 HalfCheetah-Vel tasks (reference goals 0.075, 0.45, 0.825 m/s), full
 # 200-step episodes, 2,000 transitions per task (TD3 from scratch), the learner's `cpu` networks with
-# a small step budget. Under 5 minutes on 2 cores; a smoke run of the whole loop, not a result.
+# a small step budget: a smoke run of the whole loop, not a result (its wall time: docs/pipeline.md).
 #      cugro pipeline --config config/pipeline_quick.yaml
 # Same layout as pipeline_default.yaml (see there and docs/pipeline.md).
 pipeline:
