@@ -1,6 +1,5 @@
-"""What every node shares: topic names, QoS profiles, message <-> array conversion, diagnostics,
-the older parameter declaration from a dataclass of defaults (`NodeParameters`; ros/parameters.py has
-the spec-based one), and the `main()` of a node (`run_node`).
+"""What every node shares: topic names, QoS profiles, message <-> array conversion, diagnostics and the
+`main()` of a node (`run_node`); its parameters are declared from its spec by ros/parameters.py.
 
 Topic names are relative so that `--ros-args -r __ns:=/robot1` and remapping work. The
 interfaces are documented in docs/interfaces.md.
@@ -8,7 +7,6 @@ interfaces are documented in docs/interfaces.md.
 
 from __future__ import annotations
 
-import dataclasses
 import faulthandler
 import gc
 import json
@@ -17,8 +15,8 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Collection, Mapping
-from typing import Any, TypeVar
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -34,10 +32,8 @@ from rclpy.timer import Timer
 from rclpy.utilities import get_default_context
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from cugro_ros.core.parameter_spec import ParamSpec
 from cugro_ros.core.tasks import TaskSpec
 from cugro_ros.core.transition import TransitionLayout
-from cugro_ros.ros.parameters import ParameterBinding
 from cugro_ros.ros.undeclared import UndeclaredParameterError, check_undeclared
 from cugro_ros.runs.topology import (  # noqa: F401 (the topic names, re-exported: common.TASK_TOPIC ...)
     ACTION_TOPIC,
@@ -49,7 +45,6 @@ from cugro_ros.runs.topology import (  # noqa: F401 (the topic names, re-exporte
     TRANSITION_TOPIC,
 )
 
-P = TypeVar("P")   # a node's parameter dataclass
 
 def _reliable(depth: int, latched: bool) -> QoSProfile:
     """RELIABLE, KEEP_LAST `depth`; TRANSIENT_LOCAL when `latched` (a late joiner gets the last samples)."""
@@ -137,39 +132,6 @@ def diagnostic_status(node: Node, message: str, values: dict[str, Any], level: i
     array = DiagnosticArray(status=[status])
     array.header.stamp = node.get_clock().now().to_msg()
     return array
-
-
-class NodeParameters(ParameterBinding[P, Any]):
-    """A node's parameters in the older form (ros/parameters.py's `SpecParameters` is the new one: one spec
-    dataclass, one check for start-up and run time): the fields of the dataclass instance `defaults`,
-    declared in field order with their `docs` description, `read_only`, an integer or floating-point range
-    from `ranges` and the `additional_constraints` text of `constraints` (a tuple-typed default is a string
-    array, its value a tuple); their current `values` as that dataclass. The node checks its start-up
-    values itself and calls `watch` once it is ready for set requests: `check(new, changes)` judges a whole
-    request (ConfigError or TypeError refuse it, the reason naming the parameter) and returns what the node
-    derives from the values, `apply(old, new, derived, names)` acts on an accepted one."""
-
-    def __init__(self, node: Node, defaults: P, docs: Mapping[str, str],
-                 ranges: Mapping[str, tuple[int, int] | tuple[float, float]] | None = None,
-                 read_only: Collection[str] = (), constraints: Mapping[str, str] | None = None):
-        ranges, constraints = ranges or {}, constraints or {}
-        specs = [ParamSpec(f.name, getattr(defaults, f.name), docs[f.name], _bounds(getattr(defaults, f.name),
-                                                                                    ranges.get(f.name)),
-                           f.name in read_only, constraint=constraints.get(f.name, ""))
-                 for f in dataclasses.fields(defaults)]
-        super().__init__(node, type(defaults), specs)
-
-    def watch(self, check: Callable[[P, dict[str, Any]], Any] | None = None,
-              apply: Callable[[P, P, Any, frozenset[str]], None] | None = None) -> None:
-        judge = None if check is None else lambda new, changed: check(new, {n: getattr(new, n) for n in changed})
-        self._watch(judge, apply)
-
-
-def _bounds(default: Any, bounds: tuple[Any, Any] | None) -> tuple[Any, Any] | None:
-    """A range as the parameter's type has it (a double's bounds may be written as ints)."""
-    if bounds is None or not isinstance(default, float):
-        return bounds
-    return float(bounds[0]), float(bounds[1])
 
 
 # rclpy's refusals of a -p / --params-file value by a declared descriptor (range, type).

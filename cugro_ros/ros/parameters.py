@@ -44,10 +44,7 @@ start-up values and every set request.
   switched to), without judging them.
 
 It owns the node's pre-set callback (it judges there, before rclpy's descriptor checks, so that
-InEffect's values join the request); a node adds no pre-set callback of its own. A node still on
-`common.NodeParameters` moves to it by turning its dataclass fields, `docs`, `ranges`, `read_only` and
-`constraints` into `param(...)` fields of a spec in runs/ or core/, merging its start-up checks and its
-`watch` check into one `check`, and passing that and its `apply` here.
+InEffect's values join the request); a node adds no pre-set callback of its own.
 """
 
 from __future__ import annotations
@@ -99,8 +96,7 @@ class _Judged:
 
 
 class ParameterBinding(Generic[P, D]):
-    """Declaration and the three set callbacks; `SpecParameters` and `common.NodeParameters` are its two
-    front ends (a spec dataclass, or the older defaults-and-dicts form)."""
+    """Declaration and the three set callbacks, under `SpecParameters`."""
 
     def __init__(self, node: Node, values_type: type[P], specs: Sequence[ParamSpec]):
         self._node = node

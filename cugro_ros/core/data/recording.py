@@ -19,11 +19,16 @@ notes, and keeps one `DatasetWriter` per task:
   loses at most `chunk_transitions` transitions or `flush_period_s` of stream, whichever is less.
 
 Finished files are reported through `on_finished(info)` (path, task spec, counts, returns).
+
+`ThreadedRecording` feeds a `Recording` from a writer thread of its own: the recorder node's callbacks
+only queue what arrived, so file I/O never blocks the subscriptions; it also counts what /diagnostics
+reports.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -296,3 +301,115 @@ class Recording:
         self.stats.finished.append(info)
         self.log(f"finished {writer.path}: {info['transitions']} transitions, {info['seq_gaps']} missing by seq")
         self.on_finished(info)
+
+
+_TASK, _TRANSITION, _RETURNS = 0, 1, 2   # what a queued item is
+WRITER_BATCH = 500        # the writer thread wakes for this many queued messages...
+WRITER_PERIOD_S = 0.02    # ...or after this long
+WRITER_MAX_BATCH = 20000  # and takes at most this many per step
+
+
+class ThreadedRecording:
+    """A `Recording` worked by a writer thread: `put_*` (from one other thread, the node's callbacks) only
+    queue; the thread takes the queue in batches and calls the recording. An unexpected error in a step is
+    counted in the stats and logged through `log_error`, and the thread goes on."""
+
+    def __init__(self, recording: Recording, log_error: Callable[[str], None]):
+        self.recording = recording
+        self.received = 0        # transitions queued
+        self._log_error = log_error
+        self._queue: deque[tuple[int, Any, int]] = deque()
+        self._stop = threading.Event()
+        self._last_report = (time.monotonic(), 0, 0)
+        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        self._thread.start()
+
+    def put_task(self, data: bytes, log_time: int) -> None:
+        self._queue.append((_TASK, data, log_time))
+
+    def put_transition(self, data: bytes, log_time: int) -> None:
+        self._queue.append((_TRANSITION, data, log_time))
+        self.received += 1
+
+    def put_returns(self, spec: TaskSpec, behavior_return: float | None, random_return: float | None, *,
+                    finish: bool, transitions: int | None, log_time: int) -> None:
+        """`Recording.on_returns`, in arrival order with the messages."""
+        self._queue.append((_RETURNS, (spec, behavior_return, random_return, finish, transitions), log_time))
+
+    def close(self, timeout_s: float) -> bool:
+        """Write out the backlog and finish every open file; False when that took longer than `timeout_s`."""
+        self._stop.set()
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    def _run(self) -> None:
+        q, rec = self._queue, self.recording
+        last = time.monotonic()
+        while True:
+            # Work in batches of at least WRITER_BATCH messages (or every WRITER_PERIOD_S): per-call
+            # costs are paid once per batch, and the other threads get the GIL in between.
+            if len(q) < WRITER_BATCH and time.monotonic() - last < WRITER_PERIOD_S and not self._stop.is_set():
+                time.sleep(0.002)
+                continue
+            last = time.monotonic()
+            if not q:
+                if self._stop.is_set():
+                    break
+                self._step(rec.tick)
+                continue
+            payloads: list[bytes] = []
+            times: list[int] = []
+            for _ in range(min(len(q), WRITER_MAX_BATCH)):
+                kind, data, log_time = q.popleft()
+                if kind == _TRANSITION:
+                    payloads.append(data)
+                    times.append(log_time)
+                    continue
+                if payloads:
+                    self._step(rec.on_transitions, payloads, times, lost_on_error=len(payloads))
+                    payloads, times = [], []
+                if kind == _TASK:
+                    self._step(rec.on_task, data, log_time)
+                else:
+                    spec, behavior, random, finish, count = data
+                    self._step(rec.on_returns, spec, behavior, random, finish=finish, transitions=count)
+            if payloads:
+                self._step(rec.on_transitions, payloads, times, lost_on_error=len(payloads))
+            self._step(rec.tick)
+        self._step(rec.close)
+
+    def _step(self, fn: Callable[..., Any], *args: Any, lost_on_error: int = 0, **kwargs: Any) -> None:
+        try:
+            fn(*args, **kwargs)
+        except Exception as exc:  # a bug or an unforeseen I/O failure must not silently stop recording
+            s = self.recording.stats
+            s.last_error = f"{type(exc).__name__}: {exc}"
+            s.dropped_write_error += lost_on_error
+            self._log_error(f"recorder writer: {s.last_error}")
+
+    # ---- diagnostics ------------------------------------------------------------------------
+
+    def stats(self) -> dict[str, Any]:
+        """The counts /diagnostics reports (docs/datasets.md)."""
+        rec = self.recording
+        s, current = rec.stats, rec.current
+        live_gaps = sum(w.seq_gaps for w in (current, rec.draining) if w is not None)
+        return {"received": self.received, "written": s.written, "backlog": len(self._queue),
+                "rejected": s.rejected, "rejected_tasks": s.rejected_tasks, "dropped_no_task": s.dropped_no_task,
+                "dropped_write_error": s.dropped_write_error, "missing_by_seq": s.seq_gaps + live_gaps,
+                "files_finished": s.files_finished, "current_file": str(current.path) if current else "",
+                "current_transitions": current.count if current else 0, "last_error": s.last_error}
+
+    def report(self, now: float) -> tuple[str, int, dict[str, Any]]:
+        """(message, level, values) of a /diagnostics status; the rates since the previous report."""
+        values = self.stats()
+        t0, received0, written0 = self._last_report
+        dt = max(now - t0, 1e-9)
+        values["rate_in_hz"] = round((values["received"] - received0) / dt, 1)
+        values["rate_written_hz"] = round((values["written"] - written0) / dt, 1)
+        self._last_report = (now, values["received"], values["written"])
+        if values["dropped_write_error"]:
+            return "write errors: transitions lost", 2, values
+        if values["rejected"] or values["dropped_no_task"] or values["missing_by_seq"] or values["rejected_tasks"]:
+            return "some transitions were rejected, dropped or are missing", 1, values
+        return ("recording" if values["current_file"] else "waiting for a task"), 0, values
