@@ -15,14 +15,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from cugro_ros.core.families.builtin import BUILTIN_FAMILIES as FAMILIES
 from cugro_ros.core.families.family import MAX_TASKS, TaskFamily
 from cugro_ros.core.families.params import TaskSpecError, check_int
-from cugro_ros.core.families.registry import family_of, get_family, known_families, resolve_family
+from cugro_ros.core.families.registry import builtin_families, family_of, get_family, known_families, resolve_family
 
-__all__ = ["DEFAULT_HORIZON", "FAMILIES", "MAX_TASKS", "TaskFamily", "TaskSpec", "TaskSpecError", "action_bounds",
-           "check_int", "env_dims", "family_of", "get_family", "known_families", "make_env", "reference_tasks",
-           "resolve_family", "sample_tasks", "validate_spec"]
+__all__ = ["DEFAULT_HORIZON", "MAX_TASKS", "TaskFamily", "TaskSpec", "TaskSpecError", "action_bounds",
+           "builtin_families", "check_int", "env_dims", "family_of", "get_family", "known_families", "make_env",
+           "reference_tasks", "resolve_family", "sample_tasks", "validate_spec"]
 
 DEFAULT_HORIZON = 200
 _log = logging.getLogger(__name__)
@@ -52,10 +51,33 @@ def _prepare_mujoco(env_id: str) -> None:
     except gym.error.Error:
         return
     if "mujoco" in entry:
+        _name_glfw_library()
         import mujoco
 
         mujoco.set_mju_user_warning(_mujoco_warning)
         _mujoco_prepared = True
+
+
+def _name_glfw_library() -> None:
+    """Point pyGLFW at the library its wheel ships, unless the user named one.
+
+    gymnasium's MuJoCo envs import glfw (for rendering, which the suite never does). Left to search,
+    pyGLFW checks each candidate library's version in a child `python -c` process; a Ctrl-C to the process
+    group at that moment (`ros2 launch` stopping during a node's start-up) kills the child, no library
+    passes, and the import fails: "Failed to load GLFW3 shared library" (seen in CI).
+    """
+    import importlib.util
+    import os
+
+    if os.environ.get("PYGLFW_LIBRARY"):
+        return
+    spec = importlib.util.find_spec("glfw")
+    for directory in (spec.submodule_search_locations or []) if spec is not None else []:
+        variant = "wayland" if os.environ.get("XDG_SESSION_TYPE") == "wayland" else "x11"
+        bundled = os.path.join(directory, variant, "libglfw.so")
+        if os.path.isfile(bundled):
+            os.environ["PYGLFW_LIBRARY"] = bundled
+            return
 
 
 _mujoco_prepared = False
