@@ -28,9 +28,10 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from cugro_ros.core.cugro.evaluation import evaluate_checkpoint  # noqa: E402
 from cugro_ros.core.cugro.policy import CuGROPolicy  # noqa: E402
 from cugro_ros.core.diffusion.samplers import SOLVERS  # noqa: E402
-from cugro_ros.core.evaluation.episodes import decision_times_ms, evaluate_checkpoint, percentile  # noqa: E402
+from cugro_ros.core.evaluation.episodes import decision_times_ms, percentile  # noqa: E402
 from cugro_ros.runs.trainer import latest_checkpoint  # noqa: E402
 
 

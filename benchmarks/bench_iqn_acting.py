@@ -4,7 +4,7 @@ against the diffusion sampler, on a TRAINED CuGRO checkpoint, side by side in on
     python benchmarks/bench_iqn_acting.py runs/quality/halfcheetah_vel/collect_0/seed_0/cugro \\
         --datasets runs/quality/halfcheetah_vel/collect_0/datasets --episodes 20 --eval-seed 20000
 
-For every task k the checkpoint knows, an IQN actor G(s, tau) (core/agents/gac.IQNActor, the GAC
+For every task k the checkpoint knows, an IQN actor G(s, tau) (core/agents/quantile.IQNActor, the GAC
 reproduction's network) is fitted to the task's dataset actions by the Huber quantile loss (report
 Eqs. 4-5) in the checkpoint's own normalised spaces. Acting then swaps only the candidates' source: M
 candidates G(s, tau_m), tau_m ~ U[0, 1]^A, in one forward pass, scored by the checkpoint's critic head k
@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from cugro_ros.core.acting import select_actions  # noqa: E402
-from cugro_ros.core.agents.gac import huber_quantile_loss  # noqa: E402
+from cugro_ros.core.agents.quantile import huber_quantile_loss  # noqa: E402
 from cugro_ros.core.cugro.datasets import find_task_datasets  # noqa: E402
 from cugro_ros.core.cugro.one_pass import OnePassBehavior  # noqa: E402
 from cugro_ros.core.cugro.policy import CuGROPolicy  # noqa: E402

@@ -4,4 +4,6 @@
 holds the thin rclpy nodes that translate between topics and the core.
 """
 
-__version__ = "0.1.0"
+from cugro_ros.core.version import __version__
+
+__all__ = ["__version__"]

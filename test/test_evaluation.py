@@ -8,9 +8,10 @@ import torch
 
 from cugro_ros.cli import main as cugro_main
 from cugro_ros.core.cugro.config import load_config
+from cugro_ros.core.cugro.evaluation import evaluate_checkpoint
 from cugro_ros.core.cugro.rollouts import scripted_dataset
 from cugro_ros.core.data import write_dataset
-from cugro_ros.core.evaluation import continual_metrics, evaluate_checkpoint, normalized_score, run_episodes
+from cugro_ros.core.evaluation import continual_metrics, normalized_score, run_episodes
 from cugro_ros.core.evaluation.report import format_table, method_result, plot_results, results_document
 from cugro_ros.core.tasks import make_env, reference_tasks
 from cugro_ros.runs.method_evaluation import MethodEvaluator
@@ -149,7 +150,7 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
         with pytest.raises(SystemExit) as stop:
             cugro_main(["evaluate", str(out), flag, value])
         assert stop.value.code == 2 and f"argument {flag}: {value} is not >= " in capsys.readouterr().err
-    from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
+    from cugro_ros.core.cugro.evaluation import evaluate_checkpoint
 
     with pytest.raises(ValueError, match="seed >= 0"):
         evaluate_checkpoint(out / "task_01", 1, -5)

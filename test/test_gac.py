@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from cugro_ros.cli import main as cugro_main
-from cugro_ros.core.agents import GAC, GACConfig, make_agent
-from cugro_ros.core.agents.gac import AIQNActor, IQNActor, huber_quantile_loss, positive_advantage
+from cugro_ros.core.agents import make_agent
+from cugro_ros.core.agents.quantile import IQNActor, huber_quantile_loss
 from cugro_ros.core.agents.replay import Batch
+from cugro_ros.core.gac.agent import GAC, AIQNActor, GACConfig, positive_advantage
 
 
 def test_quantile_regression_of_a_known_distribution_recovers_its_quantiles():

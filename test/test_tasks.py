@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from cugro_ros.core.tasks import (
-    FAMILIES,
     TaskSpec,
     TaskSpecError,
+    builtin_families,
     env_dims,
     make_env,
     reference_tasks,
@@ -14,7 +14,7 @@ from cugro_ros.core.tasks import (
 )
 
 
-@pytest.mark.parametrize("family", sorted(FAMILIES))
+@pytest.mark.parametrize("family", sorted(builtin_families()))
 def test_spec_json_round_trip_is_exact(family):
     for spec in sample_tasks(family, 3, seed=7) + reference_tasks(family):
         again = TaskSpec.from_json(spec.to_json())
@@ -22,7 +22,7 @@ def test_spec_json_round_trip_is_exact(family):
         assert again.to_json() == spec.to_json()
 
 
-@pytest.mark.parametrize("family", sorted(FAMILIES))
+@pytest.mark.parametrize("family", sorted(builtin_families()))
 def test_sampler_is_seeded(family):
     assert sample_tasks(family, 4, seed=3) == sample_tasks(family, 4, seed=3)
     assert sample_tasks(family, 4, seed=3) != sample_tasks(family, 4, seed=4)

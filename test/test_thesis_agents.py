@@ -13,20 +13,21 @@ import torch
 
 from cugro_ros.cli import main as cugro_main
 from cugro_ros.commands.collect import AGENT_KINDS
-from cugro_ros.core.agents import AGENTS, DQN, PPO, SARSA, TRPO, AgentLoop, DQNConfig, PPOConfig, QLearning, make_agent
+from cugro_ros.core.agents import AgentLoop, agent_kinds, make_agent
 from cugro_ros.core.agents.networks import mlp
-from cugro_ros.core.agents.on_policy import GaussianActor, Rollout, gae, gaussian_log_prob, value_network
-from cugro_ros.core.agents.ppo import clipped_surrogate
 from cugro_ros.core.agents.replay import Batch
-from cugro_ros.core.agents.td_control import QLearningConfig, SARSAConfig
-from cugro_ros.core.agents.trpo import TRPOConfig, gaussian_kl
-from cugro_ros.core.agents.value_based import QCritic1, count_parameters
+from cugro_ros.core.pump_turbine.agents import DQN, PPO, SARSA, TRPO, DQNConfig, PPOConfig, QLearning
+from cugro_ros.core.pump_turbine.agents.on_policy import GaussianActor, Rollout, gae, gaussian_log_prob, value_network
+from cugro_ros.core.pump_turbine.agents.ppo import clipped_surrogate
+from cugro_ros.core.pump_turbine.agents.td_control import QLearningConfig, SARSAConfig
+from cugro_ros.core.pump_turbine.agents.trpo import TRPOConfig, gaussian_kl
+from cugro_ros.core.pump_turbine.agents.value_based import QCritic1, count_parameters
 from cugro_ros.core.pump_turbine.training import episodes_to, moving_average, threshold_returns, train
 from cugro_ros.core.simulation import Transition
 
 
 def test_the_cli_lists_every_agent():
-    assert set(AGENT_KINDS) == set(AGENTS)
+    assert set(AGENT_KINDS) == set(agent_kinds())
 
 
 # -- the networks of Sec. 3.5, counted as Tables 3, 4 and 5 count them ------------------------------------------
@@ -261,7 +262,7 @@ def test_value_based_agents_refuse_a_multi_dimensional_action():
 def test_bad_hyperparameters_are_refused():
     for kind, bad in itertools.product(["dqn", "ppo", "trpo", "ac", "sarsa"], [{"gamma": 2.0}]):
         with pytest.raises(ValueError):
-            make_agent(kind, 2, 1, [0.0], [1.0], AGENTS[kind][1](**bad))
+            make_agent(kind, 2, 1, [0.0], [1.0], agent_kinds()[kind].config(**bad))
 
 
 def test_a_study_writes_its_numbers_and_plots_and_resumes(tmp_path, capsys):

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from cugro_ros.commands.arguments import at_least, output_dir
 
-# core.agents.AGENTS' keys, spelled out so that building the CLI does not import torch (a test checks them)
+# core.agents.agent_kinds()'s names, spelled out so that building the CLI does not import torch (a test checks)
 AGENT_KINDS = ("sac", "td3", "gac", "dqn", "q_learning", "sarsa", "ac", "ppo", "trpo", "pid", "hysteresis")
 
 NAME = "collect"

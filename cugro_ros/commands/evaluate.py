@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
 
     from cugro_ros.core.cugro.checkpoint import CheckpointError
     from cugro_ros.core.cugro.config import ConfigError
-    from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
+    from cugro_ros.core.cugro.evaluation import evaluate_checkpoint
     from cugro_ros.core.evaluation.report import write_json
     from cugro_ros.runs.run_dir import latest_checkpoint
 

@@ -15,14 +15,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from cugro_ros.core.families.builtin import BUILTIN_FAMILIES as FAMILIES
 from cugro_ros.core.families.family import MAX_TASKS, TaskFamily
 from cugro_ros.core.families.params import TaskSpecError, check_int
-from cugro_ros.core.families.registry import family_of, get_family, known_families, resolve_family
+from cugro_ros.core.families.registry import builtin_families, family_of, get_family, known_families, resolve_family
 
-__all__ = ["DEFAULT_HORIZON", "FAMILIES", "MAX_TASKS", "TaskFamily", "TaskSpec", "TaskSpecError", "action_bounds",
-           "check_int", "env_dims", "family_of", "get_family", "known_families", "make_env", "reference_tasks",
-           "resolve_family", "sample_tasks", "validate_spec"]
+__all__ = ["DEFAULT_HORIZON", "MAX_TASKS", "TaskFamily", "TaskSpec", "TaskSpecError", "action_bounds",
+           "builtin_families", "check_int", "env_dims", "family_of", "get_family", "known_families", "make_env",
+           "reference_tasks", "resolve_family", "sample_tasks", "validate_spec"]
 
 DEFAULT_HORIZON = 200
 _log = logging.getLogger(__name__)

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from cugro_ros.core.agents import AGENTS, AgentLoop, make_agent, make_config, resolve_agent
+from cugro_ros.core.agents import AgentLoop, agent_kinds, make_agent, make_config, resolve_agent
 from cugro_ros.core.agents import config_dict as agent_config_dict
 from cugro_ros.core.data import Dataset, DatasetError
 from cugro_ros.core.data.mcap_io import dataset_file_name, dataset_info, read_dataset, write_dataset
@@ -71,9 +71,9 @@ class CollectConfig:
             raise ConfigError(f"{where}: 'eval_episodes' must be >= 1, got {self.eval_episodes}")
         if not isinstance(self.name, str):
             raise ConfigError(f"{where}: 'name' must be a string, got {self.name!r}")
-        if self.agent != "auto" and self.agent not in AGENTS:
-            raise ConfigError(f"{where}: 'agent' must be auto or one of {sorted(AGENTS)}, got {self.agent!r}")
-        for kind in AGENTS:
+        if self.agent != "auto" and self.agent not in agent_kinds():
+            raise ConfigError(f"{where}: 'agent' must be auto or one of {sorted(agent_kinds())}, got {self.agent!r}")
+        for kind in agent_kinds():
             if not isinstance(getattr(self, kind), dict):
                 raise ConfigError(f"{where}: '{kind}' must be a mapping of hyperparameters")
             try:
@@ -105,7 +105,7 @@ def config_from_dict(data: Any, where: str) -> CollectConfig:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: a collection profile must be a mapping, got {type(data).__name__}")
-    data = {k: ({} if k in AGENTS and v is None else v) for k, v in data.items()}  # `sac:` left empty
+    data = {k: ({} if k in agent_kinds() and v is None else v) for k, v in data.items()}  # `sac:` left empty
     return build_dataclass(CollectConfig, data, where).validate(where)
 
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from cugro_ros.core.agents import AGENTS, AgentLoop
+from cugro_ros.core.agents import AgentLoop, agent_kinds
 from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.parameter_spec import param
 from cugro_ros.core.progress import LineBar, ProgressLog
@@ -49,7 +49,7 @@ class CollectorParams:
     agent: str = param("", "'' (the profile's), auto (td3 for halfcheetah_vel, sac otherwise), sac, td3, the "
                        "seed-002 agents dqn / q_learning / sarsa (discrete: the two ends of a 1-D action range) and "
                        "ac / ppo / trpo, or pid / hysteresis (pump_turbine: its calibrated controllers with "
-                       "exploration noise)" + _NEXT_TASK, choices=("", "auto", *AGENTS))
+                       "exploration noise)" + _NEXT_TASK, choices=("", "auto", *agent_kinds()))
     steps_per_task: int = param(0, "env steps (= dataset size) per task; 0: the profile's" + _NEXT_TASK,
                                 bounds=(0, 10**9))
     warmup_steps: int = param(-1, "uniform-random steps before updates start; -1: the profile's" + _NEXT_TASK,

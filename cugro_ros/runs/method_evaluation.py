@@ -22,8 +22,8 @@ from typing import Any
 
 from cugro_ros.core.cugro.checkpoint import read_manifest
 from cugro_ros.core.cugro.config import ActingConfig, CuGROConfig, EvaluationConfig
+from cugro_ros.core.cugro.evaluation import evaluate_checkpoint
 from cugro_ros.core.cugro.manifest import MANIFEST
-from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
 from cugro_ros.core.evaluation.report import method_result, write_json
 from cugro_ros.core.profiles import build_dataclass
 from cugro_ros.core.progress import ProgressLog, is_main_process

@@ -67,8 +67,8 @@ def learnable_parameters(e: Experiment) -> int:
     """The experiment's networks' parameters as the thesis counts them (the critic for value-based
     agents, the actor for actor-critic ones: Figs. 19-21's x axis)."""
     from cugro_ros.core.agents.networks import mlp
-    from cugro_ros.core.agents.on_policy import GaussianActor
-    from cugro_ros.core.agents.value_based import QCritic1, count_parameters
+    from cugro_ros.core.pump_turbine.agents.on_policy import GaussianActor
+    from cugro_ros.core.pump_turbine.agents.value_based import QCritic1, count_parameters
 
     o = e.overrides
     if e.agent in ("dqn", "q_learning", "sarsa"):

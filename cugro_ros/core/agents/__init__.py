@@ -1,40 +1,47 @@
-"""Agents that collect the behavior data: SAC (appendix B, Table 3), TD3 (Table 4), the Generative
-Actor Critic (seed 001); the thesis's agents of seed 002 (DQN, Q-learning, SARSA with discrete
-actions; AC, TRPO, PPO with a Gaussian actor); and the pump-turbine PID and hysteresis controllers
-(seed 002) as fixed behaviour policies."""
+"""Agents that collect the behavior data, and the table every collection looks them up in.
+
+Shared here: SAC (appendix B, Table 3) and TD3 (Table 4), the loop every agent is driven by, the replay
+buffer, the networks and the implicit quantile networks. The projects add their own agents to the table
+(core/projects.py): GAC (seed 001, core/gac) and the pump-turbine thesis's DQN, Q-learning, SARSA, AC,
+TRPO, PPO and its PID / hysteresis controllers (seed 002, core/pump_turbine/agents).
+"""
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict
-from typing import Any
+from typing import Any, NamedTuple
 
-from cugro_ros.core.agents.ac import AC, ACConfig
-from cugro_ros.core.agents.controller import HysteresisAgent, HysteresisAgentConfig, PIDAgent, PIDAgentConfig
-from cugro_ros.core.agents.dqn import DQN, DQNConfig
-from cugro_ros.core.agents.gac import GAC, GACConfig
 from cugro_ros.core.agents.loop import Agent, AgentLoop, LoopStats
-from cugro_ros.core.agents.ppo import PPO, PPOConfig
 from cugro_ros.core.agents.replay import Batch, ReplayBuffer
 from cugro_ros.core.agents.sac import SAC, SACConfig
 from cugro_ros.core.agents.td3 import TD3, TD3Config
-from cugro_ros.core.agents.td_control import SARSA, QLearning, QLearningConfig, SARSAConfig
-from cugro_ros.core.agents.trpo import TRPO, TRPOConfig
 from cugro_ros.core.profiles import ConfigError, build_dataclass
+from cugro_ros.core.projects import AGENT_TABLES, load_table
 
-AGENTS: dict[str, tuple[type, type]] = {"sac": (SAC, SACConfig), "td3": (TD3, TD3Config),
-                                        "gac": (GAC, GACConfig),
-                                        "dqn": (DQN, DQNConfig), "q_learning": (QLearning, QLearningConfig),
-                                        "sarsa": (SARSA, SARSAConfig), "ac": (AC, ACConfig),
-                                        "ppo": (PPO, PPOConfig), "trpo": (TRPO, TRPOConfig),
-                                        "pid": (PIDAgent, PIDAgentConfig),
-                                        "hysteresis": (HysteresisAgent, HysteresisAgentConfig)}
-# Discrete-action agents: one action dimension, acting with two (or more) levels of it.
-DISCRETE = ("dqn", "q_learning", "sarsa")
+
+class AgentKind(NamedTuple):
+    """One row of the agent table: the agent's class, its hyperparameter dataclass, and the one family it is
+    made for (a fixed controller of one plant; None: any family)."""
+
+    agent: type
+    config: type
+    family: str | None = None
+
+
+SHARED_AGENTS: dict[str, AgentKind] = {"sac": AgentKind(SAC, SACConfig), "td3": AgentKind(TD3, TD3Config)}
 
 # The paper's choice per domain: TD3 for HalfCheetah-Vel ("more stable"), SAC for the others.
 DEFAULT_AGENT = {"halfcheetah_vel": "td3"}
-# Fixed controllers are made for one plant.
-FAMILY_ONLY = {"pid": "pump_turbine", "hysteresis": "pump_turbine"}
+
+
+@functools.cache
+def agent_kinds() -> dict[str, AgentKind]:
+    """Every agent by name: the shared ones, then each project's table (core/projects.py), read on first use."""
+    kinds = dict(SHARED_AGENTS)
+    for reference in AGENT_TABLES:
+        kinds.update(load_table(reference))
+    return kinds
 
 
 def default_agent(family: str) -> str:
@@ -44,10 +51,12 @@ def default_agent(family: str) -> str:
 def resolve_agent(kind: str, family: str) -> str:
     """`auto` -> the family's default; otherwise a known agent kind (raises ValueError)."""
     kind = default_agent(family) if kind == "auto" else kind
-    if kind not in AGENTS:
-        raise ValueError(f"unknown agent '{kind}'; known: auto, {', '.join(sorted(AGENTS))}")
-    if kind in FAMILY_ONLY and family != FAMILY_ONLY[kind]:
-        raise ValueError(f"agent '{kind}' controls the {FAMILY_ONLY[kind]} family only, not {family}")
+    kinds = agent_kinds()
+    if kind not in kinds:
+        raise ValueError(f"unknown agent '{kind}'; known: auto, {', '.join(sorted(kinds))}")
+    only = kinds[kind].family
+    if only is not None and family != only:
+        raise ValueError(f"agent '{kind}' controls the {only} family only, not {family}")
     return kind
 
 
@@ -55,7 +64,7 @@ def make_config(kind: str, overrides: dict[str, Any] | None = None, where: str =
     """The agent's hyperparameter dataclass with `overrides` applied, built and type-checked as every config
     is (`core.profiles.build_dataclass`); a ConfigError (a ValueError) names `where` and the key."""
     try:
-        return build_dataclass(AGENTS[kind][1], dict(overrides or {}), where, kind)
+        return build_dataclass(agent_kinds()[kind].config, dict(overrides or {}), where, kind)
     except ConfigError as exc:
         raise ConfigError(str(exc).replace(" unknown key ", f" unknown {kind} hyperparameter ", 1)) from None
     except (TypeError, ValueError) as exc:   # the dataclass's own checks (__post_init__)
@@ -63,7 +72,7 @@ def make_config(kind: str, overrides: dict[str, Any] | None = None, where: str =
 
 
 def make_agent(kind: str, obs_dim: int, act_dim: int, action_low, action_high, config=None, seed: int = 0):
-    agent_cls, config_cls = AGENTS[kind]
+    agent_cls, config_cls, _ = agent_kinds()[kind]
     return agent_cls(obs_dim, act_dim, action_low, action_high, config or config_cls(), seed=seed)
 
 
@@ -73,8 +82,7 @@ def config_dict(config) -> dict[str, Any]:
 
 
 __all__ = [
-    "AC", "AGENTS", "DISCRETE", "DQN", "GAC", "GACConfig", "PPO", "SAC", "SARSA", "TD3", "TRPO", "ACConfig",
-    "Agent", "AgentLoop", "Batch", "DQNConfig", "LoopStats", "PPOConfig", "QLearning", "QLearningConfig",
-    "ReplayBuffer", "SACConfig", "SARSAConfig", "TD3Config", "TRPOConfig",
-    "config_dict", "default_agent", "make_agent", "make_config", "resolve_agent",
+    "SAC", "SHARED_AGENTS", "TD3", "Agent", "AgentKind", "AgentLoop", "Batch", "LoopStats", "ReplayBuffer",
+    "SACConfig", "TD3Config", "agent_kinds", "config_dict", "default_agent", "make_agent", "make_config",
+    "resolve_agent",
 ]

@@ -1,6 +1,8 @@
 """`CuGROLearner`: Algorithm 1 of the CuGRO appendix, task by task, phase by phase.
 
-`learn_task(D_K)` runs these phases (each can be checkpointed; `on_phase` is called after each):
+`learn_task(D_K)` runs these phases (each can be checkpointed; `on_phase` is called after each). The
+replay phase and the relabel step are replay.py's functions, the checkpoints learner_checkpoint.py's;
+the learner calls them on its state (learner_state.py), the training phases are its own methods.
 
     replay    K > 1: for each old task k < K draw N = pseudo_ratio * |D_K| pseudo states
               s_hat ~ p(s | k) from the frozen state model (in task k's normalised space,
@@ -31,7 +33,6 @@ resumed at a phase boundary gives the same weights as an uninterrupted one.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -39,10 +40,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from cugro_ros.core.cugro import learner_checkpoint
 from cugro_ros.core.cugro.config import CuGROConfig
 from cugro_ros.core.cugro.critic import MultiHeadCritic
-from cugro_ros.core.cugro.distributed import DistContext, batch_plan, check_batches
-from cugro_ros.core.cugro.learner_checkpoint import LearnerCheckpoint
+from cugro_ros.core.cugro.distributed import batch_plan
+from cugro_ros.core.cugro.errors import LearnerError
+from cugro_ros.core.cugro.learner_state import LearnerState, to_numpy
 from cugro_ros.core.cugro.loops import (
     FitStats,
     IndexSampler,
@@ -51,8 +54,6 @@ from cugro_ros.core.cugro.loops import (
     reset_peak_memory,
     steps_for,
 )
-from cugro_ros.core.cugro.methods import Method, get_method
-from cugro_ros.core.cugro.one_pass import OnePassBehavior
 from cugro_ros.core.cugro.records import (
     PolicyFrame,
     TaskProgress,
@@ -61,15 +62,12 @@ from cugro_ros.core.cugro.records import (
     phase_seed,
     union_normalizer,
 )
-from cugro_ros.core.cugro.replay import ReplayGeneration, to_numpy
+from cugro_ros.core.cugro.replay import generate_replay, real_replay, relabel
 from cugro_ros.core.cugro.returns import ReturnStats, episode_cuts, monte_carlo_returns, planned_returns
 from cugro_ros.core.cugro.teacher import TeacherTargets, frame_map, frozen_copy
 from cugro_ros.core.data import Dataset
-from cugro_ros.core.diffusion.models import BehaviorModel, StateModel
-from cugro_ros.core.diffusion.schedule import VPSchedule
 from cugro_ros.core.finite import ObservationError, check_model_input
 from cugro_ros.core.normalize import MinMaxNormalizer
-from cugro_ros.core.precision import PrecisionError, check_precision, compute_precision
 from cugro_ros.core.progress import ProgressLog
 from cugro_ros.core.tasks import action_bounds
 
@@ -79,125 +77,9 @@ __all__ = ["PHASES", "CuGROLearner", "LearnerError", "PolicyFrame", "TaskProgres
            "phase_seed", "union_normalizer"]
 
 
-class LearnerError(ValueError):
-    """Inputs to the learner do not fit (dimensions, task order, missing old datasets)."""
-
-
-# --------------------------------------------------------------------------------------------
-# The learner
-
-
-class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
-    """The three models, the per-task records and Algorithm 1. One instance per run of a method."""
-
-    def __init__(self, config: CuGROConfig, method: Method | str, log: ProgressLog | None = None):
-        self.method = get_method(method) if isinstance(method, str) else method
-        self.config = config = self.method.configure(config)
-        self.log = log or ProgressLog(enabled=False)
-        self.records: list[TaskRecord] = []
-        self.frame = PolicyFrame(config.normalization.policy_frame, self.records)
-        self.state_dim: int | None = None
-        self.action_dim: int | None = None
-        self.behavior: BehaviorModel | None = None
-        self.state_model: StateModel | None = None
-        self.critic: MultiHeadCritic | None = None
-        self.one_pass: OnePassBehavior | None = None   # `one_pass.enabled` (ours): IQN candidates for acting
-        self.state_model_tasks = 0        # tasks the state model has been trained on
-        self.history: list[dict[str, Any]] = []   # per learned task: position, spec, per-phase stats
-        self.device = torch.device(config.device)
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise LearnerError(f"config device '{config.device}' but CUDA is not available here")
-        if config.torch_threads > 0:
-            torch.set_num_threads(config.torch_threads)
-        for name, value in dataclasses.asdict(config.precision).items():
-            try:
-                check_precision(value, self.device, f"precision.{name}")
-            except PrecisionError as exc:
-                raise LearnerError(str(exc)) from None
-        self.dist = DistContext.current()    # this rank under torchrun; world size 1 otherwise
-        check_batches(config, self.dist.world_size)
-
-    def _precision(self, phase: str):
-        """The compute-precision context of `phase` (a field of config.precision)."""
-        return compute_precision(getattr(self.config.precision, phase), self.device)
-
-    @property
-    def num_tasks(self) -> int:
-        """Tasks registered (the last one may still be in progress)."""
-        return len(self.records)
-
-    def _tensor(self, x: np.ndarray, dtype=np.float32) -> torch.Tensor:
-        return torch.as_tensor(np.asarray(x, dtype=dtype)).to(self.device)
-
-    # -- models ---------------------------------------------------------------------------------
-    def _schedule(self) -> VPSchedule:
-        return VPSchedule(self.config.diffusion.beta_min, self.config.diffusion.beta_max)
-
-    def _build_models(self, state_dim: int, action_dim: int, with_state_model: bool) -> None:
-        c = self.config
-        self.state_dim, self.action_dim = state_dim, action_dim
-        self.behavior = BehaviorModel(state_dim, action_dim, c.behavior.net.to_net_config(), self._schedule(),
-                                      num_task_slots=c.max_tasks if c.behavior.task_conditioned else 0)
-        self.state_model = (StateModel(state_dim, c.max_tasks, c.state.net.to_net_config(), self._schedule())
-                            if with_state_model else None)
-        self.critic = MultiHeadCritic(state_dim, action_dim, c.critic.hidden_dim, c.critic.num_layers, c.max_tasks)
-        o = c.one_pass
-        self.one_pass = (OnePassBehavior(state_dim, action_dim, tuple(o.hidden), o.features,
-                                         c.max_tasks if c.behavior.task_conditioned else 0, o.kappa)
-                         if o.enabled else None)
-        for model in (self.behavior, self.state_model, self.critic, self.one_pass):
-            if model is not None:
-                model.to(self.device)
-
-    def _init_models(self, state_dim: int, action_dim: int, position: int) -> None:
-        torch.manual_seed(phase_seed(self.config.seed, position, "init"))
-        self._build_models(state_dim, action_dim, self.method.needs_state_model)
-
-    # -- registering a task -----------------------------------------------------------------------
-    def _make_record(self, dataset: Dataset) -> TaskRecord:
-        returns = monte_carlo_returns(dataset.rewards, episode_cuts(dataset.terminated, dataset.truncated,
-                                                                    dataset.episode), self.config.critic.gamma)
-        low, high = action_bounds(dataset.spec)
-        return TaskRecord(dataset.spec, MinMaxNormalizer().fit(dataset.obs), MinMaxNormalizer().fit(dataset.actions),
-                          ReturnStats.fit(returns, self.config.critic.std_floor), len(dataset),
-                          dataset_fingerprint(dataset), float(dataset.behavior_return), float(dataset.random_return),
-                          low, high)
-
-    def _register(self, dataset: Dataset) -> None:
-        if self.num_tasks >= self.config.max_tasks:
-            raise LearnerError(f"already learned max_tasks={self.config.max_tasks} tasks; raise config max_tasks")
-        self.records.append(self._make_record(dataset))
-        self.frame.refit()
-
-    def _check_dataset(self, dataset: Dataset, where: str) -> None:
-        if len(dataset) == 0:
-            raise LearnerError(f"{where}: dataset of {dataset.spec.describe()} is empty")
-        if self.state_dim is not None and (dataset.obs_dim, dataset.act_dim) != (self.state_dim, self.action_dim):
-            raise LearnerError(f"{where}: dataset of {dataset.spec.describe()} has obs/action dims "
-                               f"{dataset.obs_dim}/{dataset.act_dim}, the learner has "
-                               f"{self.state_dim}/{self.action_dim}")
-        for name in ("obs", "actions", "rewards", "next_obs"):
-            try:
-                check_model_input(getattr(dataset, name), f"'{name}'")   # NaN/inf or beyond float32's range
-            except ObservationError as exc:
-                raise LearnerError(f"{where}: dataset of {dataset.spec.describe()}: {exc}") from None
-
-    def _check_old_datasets(self, old: Sequence[Dataset] | None, count: int) -> list[Dataset]:
-        if old is None or len(old) < count:
-            raise LearnerError(f"method '{self.method.name}' replays real data: pass the {count} old dataset(s) "
-                               f"as old_datasets (got {0 if old is None else len(old)})")
-        old = list(old)[:count]
-        for k, d in enumerate(old):
-            if dataset_fingerprint(d) != self.records[k].fingerprint:
-                raise LearnerError(f"old_datasets[{k}] ({d.spec.describe()}) is not the dataset task {k} was "
-                                   f"learned from (fingerprint differs)")
-        return old
-
-    def mc_targets(self, dataset: Dataset, task: int) -> np.ndarray:
-        """Task `task`'s normalised Monte-Carlo targets G_tilde for every row of `dataset`."""
-        g = monte_carlo_returns(dataset.rewards, episode_cuts(dataset.terminated, dataset.truncated, dataset.episode),
-                                self.config.critic.gamma)
-        return self.records[task].returns.normalize(g)
+class CuGROLearner(LearnerState):
+    """Algorithm 1 on the learner's state (learner_state.py: the three models, the per-task records, the
+    frame). One instance per run of a method."""
 
     # -- Algorithm 1 ------------------------------------------------------------------------------
     def learn_task(self, dataset: Dataset, *, old_datasets: Sequence[Dataset] | None = None, final: bool = False,
@@ -228,7 +110,7 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
                 if position == 0:
                     self._init_models(dataset.obs_dim, dataset.act_dim, position)
                 else:
-                    progress.replay = self._make_replay(len(dataset), position, old, stats)
+                    progress.replay = generate_replay(self, len(dataset), position, old, stats)
                 self._register(dataset)
 
             self._phase(progress, "replay", replay_phase, on_phase)
@@ -252,7 +134,7 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
                 self._init_models(datasets[0].obs_dim, datasets[0].act_dim, position)
                 for d in datasets:
                     self._register(d)
-                progress.replay = self._real_replay(list(datasets[:-1]), range(position))
+                progress.replay = real_replay(self, list(datasets[:-1]), range(position))
 
             self._phase(progress, "replay", replay_phase, on_phase)
         self._run_training_phases(datasets[-1], progress, True, on_phase)
@@ -268,9 +150,9 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         if "behavior" not in progress.phases_done:
             self._phase(progress, "behavior", lambda stats: self._train_behavior(dataset, progress, stats), on_phase)
         if "relabel" not in progress.phases_done:
-            relabel = position > 0 and m.labels_from_old_critic and c.replay.regenerate_actions
-            self._phase(progress, "relabel", lambda stats: self._relabel(progress, stats)
-                        if relabel else stats.update(skipped=True), on_phase)
+            regenerate = position > 0 and m.labels_from_old_critic and c.replay.regenerate_actions
+            self._phase(progress, "relabel", lambda stats: relabel(self, progress, stats)
+                        if regenerate else stats.update(skipped=True), on_phase)
         if "critic" not in progress.phases_done:
             def critic_phase(stats: dict[str, Any]) -> None:
                 self._train_critic(dataset, progress, stats)
@@ -311,15 +193,51 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         parts.append(f"peak RSS {stats['peak_rss_mb']:.0f} MiB ({stats['peak_rss_scope']})")
         return f"{head}  " + "; ".join(parts)
 
-    # -- replay -----------------------------------------------------------------------------------
-    def _generator(self, position: int, phase: str) -> torch.Generator:
-        return torch.Generator(device=self.device).manual_seed(phase_seed(self.config.seed, position, phase) ^ 0x5EED)
+    # -- registering a task -----------------------------------------------------------------------
+    def _init_models(self, state_dim: int, action_dim: int, position: int) -> None:
+        torch.manual_seed(phase_seed(self.config.seed, position, "init"))
+        self._build_models(state_dim, action_dim, self.method.needs_state_model)
+
+    def _make_record(self, dataset: Dataset) -> TaskRecord:
+        returns = monte_carlo_returns(dataset.rewards, episode_cuts(dataset.terminated, dataset.truncated,
+                                                                    dataset.episode), self.config.critic.gamma)
+        low, high = action_bounds(dataset.spec)
+        return TaskRecord(dataset.spec, MinMaxNormalizer().fit(dataset.obs), MinMaxNormalizer().fit(dataset.actions),
+                          ReturnStats.fit(returns, self.config.critic.std_floor), len(dataset),
+                          dataset_fingerprint(dataset), float(dataset.behavior_return), float(dataset.random_return),
+                          low, high)
+
+    def _register(self, dataset: Dataset) -> None:
+        if self.num_tasks >= self.config.max_tasks:
+            raise LearnerError(f"already learned max_tasks={self.config.max_tasks} tasks; raise config max_tasks")
+        self.records.append(self._make_record(dataset))
+        self.frame.refit()
+
+    def _check_dataset(self, dataset: Dataset, where: str) -> None:
+        if len(dataset) == 0:
+            raise LearnerError(f"{where}: dataset of {dataset.spec.describe()} is empty")
+        if self.state_dim is not None and (dataset.obs_dim, dataset.act_dim) != (self.state_dim, self.action_dim):
+            raise LearnerError(f"{where}: dataset of {dataset.spec.describe()} has obs/action dims "
+                               f"{dataset.obs_dim}/{dataset.act_dim}, the learner has "
+                               f"{self.state_dim}/{self.action_dim}")
+        for name in ("obs", "actions", "rewards", "next_obs"):
+            try:
+                check_model_input(getattr(dataset, name), f"'{name}'")   # NaN/inf or beyond float32's range
+            except ObservationError as exc:
+                raise LearnerError(f"{where}: dataset of {dataset.spec.describe()}: {exc}") from None
+
+    def _check_old_datasets(self, old: Sequence[Dataset] | None, count: int) -> list[Dataset]:
+        if old is None or len(old) < count:
+            raise LearnerError(f"method '{self.method.name}' replays real data: pass the {count} old dataset(s) "
+                               f"as old_datasets (got {0 if old is None else len(old)})")
+        old = list(old)[:count]
+        for k, d in enumerate(old):
+            if dataset_fingerprint(d) != self.records[k].fingerprint:
+                raise LearnerError(f"old_datasets[{k}] ({d.spec.describe()}) is not the dataset task {k} was "
+                                   f"learned from (fingerprint differs)")
+        return old
 
     # -- training phases --------------------------------------------------------------------------
-    def _behavior_task(self, task: int) -> int | None:
-        """The behavior model's condition when sampling for one task: `task` if it is task-conditioned."""
-        return int(task) if self.behavior.task_conditioned else None
-
     def _fit_model(self, model, c, phase: str, label: str, data: tuple[torch.Tensor, ...], position: int,
                    precision: str | None = None, teacher: TeacherTargets | None = None, stage: str = "",
                    epochs: float | None = None, loss_options: dict[str, Any] | None = None):
@@ -562,4 +480,18 @@ class CuGROLearner(ReplayGeneration, LearnerCheckpoint):
         rec = self.records[task]
         return np.clip(raw, rec.action_low, rec.action_high)
 
-    # -- checkpoints --------------------------------------------------------------------------------
+    # -- checkpoints (learner_checkpoint.py) --------------------------------------------------------
+    def manifest(self, progress: TaskProgress | None = None) -> dict[str, Any]:
+        return learner_checkpoint.manifest(self, progress)
+
+    def weights(self) -> dict[str, dict[str, torch.Tensor]]:
+        return learner_checkpoint.weights(self)
+
+    def replay_arrays(self, progress: TaskProgress | None) -> dict[str, np.ndarray] | None:
+        return learner_checkpoint.replay_arrays(progress)
+
+    @classmethod
+    def from_checkpoint(cls, path, log: ProgressLog | None = None, config: CuGROConfig | None = None,
+                        load_state_model: bool = True) -> tuple[CuGROLearner, TaskProgress | None]:
+        """The learner (and the in-progress task) of a checkpoint directory: `learner_checkpoint.restore`."""
+        return learner_checkpoint.restore(cls, path, log, config, load_state_model)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from cugro_ros.core.agents.gac import IQNActor, huber_quantile_loss
+from cugro_ros.core.agents.quantile import IQNActor, huber_quantile_loss
 from cugro_ros.core.diffusion.models import task_condition
 
 

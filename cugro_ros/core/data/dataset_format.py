@@ -26,13 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from cugro_ros import __version__
 from cugro_ros.core.data import cdr as cdr_mod
 from cugro_ros.core.data import msg_defs
 from cugro_ros.core.data.dataset import Dataset, DatasetError
 from cugro_ros.core.data.mcap_writer import McapWriter
 from cugro_ros.core.tasks import TaskSpec
 from cugro_ros.core.transition import FIELD_ORDER, VALUE_RULES, TransitionLayout
+from cugro_ros.core.version import __version__
 
 FORMAT_NAME = "cugro_ros.dataset"
 FORMAT_VERSION = "1"

@@ -32,9 +32,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cugro_ros import __version__
 from cugro_ros.core.data.dataset import Dataset, DatasetError
 from cugro_ros.core.finite import finite_or_none
+from cugro_ros.core.version import __version__
 
 if TYPE_CHECKING:
     import gymnasium as gym

@@ -9,7 +9,6 @@ finished envs, while an evaluation episode must stop at its first termination or
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -67,23 +66,6 @@ def evaluate_policy(policy, episodes: int, seed: int, deterministic: bool = Fals
         out["episode_returns"].append(rets)
         out["seconds"].append(round(time.perf_counter() - start, 3))
     return out
-
-
-def evaluate_checkpoint(path: str | os.PathLike, episodes: int | None = None, seed: int | None = None,
-                        deterministic: bool | None = None, **acting: Any) -> dict[str, Any]:
-    """Load a checkpoint and evaluate it on every task it knows (defaults: the config's `evaluation`)."""
-    from cugro_ros.core.cugro.policy import CuGROPolicy
-
-    policy = CuGROPolicy.from_checkpoint(path, **acting)
-    ev = policy.learner.config.evaluation
-    episodes = ev.episodes if episodes is None else episodes
-    seed = ev.seed if seed is None else seed
-    deterministic = ev.deterministic if deterministic is None else deterministic
-    result = evaluate_policy(policy, episodes, seed, deterministic)
-    result.update(checkpoint=str(path), method=policy.learner.method.name, episodes=episodes, seed=seed,
-                  deterministic=deterministic, acting=policy.describe()["acting"],
-                  specs=[t.to_dict() for t in policy.tasks])
-    return result
 
 
 def decision_times_ms(act: Callable[[np.ndarray, int], np.ndarray], spec: TaskSpec, task_index: int,

@@ -1,4 +1,5 @@
-"""The built-in task families: five on gymnasium's MuJoCo v5 envs and seed 002's pump-turbine plant.
+"""The shared built-in task families: five on gymnasium's MuJoCo v5 envs (the projects add theirs,
+core/projects.py: seed 002's pump-turbine plant, core/pump_turbine/family.py).
 
 Each family documents its parameter, its reward and its reference task list (the CuGRO reference
 code's goals where the paper names them).
@@ -47,12 +48,6 @@ def _ant_dir_reward(action: np.ndarray, info: dict, env_reward: float, params: d
     return forward + float(info["reward_ctrl"]) + float(info["reward_contact"]) + float(info["reward_survive"])
 
 
-def _register_pump_turbine() -> None:
-    from cugro_ros.core.pump_turbine.env import register_envs
-
-    register_envs()
-
-
 # Walker2d-v5 model sizes: 8 bodies (incl. world), 9 dofs, 8 geoms.
 WALKER_SIZES = {"body_mass": 8, "body_inertia": 24, "dof_damping": 9, "geom_friction": 24}
 _LOG_SCALE_LIMIT = 3.0
@@ -77,7 +72,7 @@ def apply_walker_params(env: gym.Env, params: dict[str, Any]) -> None:
         array[:] = array * scale
 
 
-BUILTIN_FAMILIES: dict[str, TaskFamily] = {
+MUJOCO_FAMILIES: dict[str, TaskFamily] = {
     f.name: f
     for f in (
         TaskFamily(
@@ -110,15 +105,6 @@ BUILTIN_FAMILIES: dict[str, TaskFamily] = {
             tuple({"goal_direction": g} for g in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi, 0.25 * math.pi)),
             env_kwargs={"include_cfrc_ext_in_observation": False},
             doc="walk in a goal direction (radians)",
-        ),
-        TaskFamily(
-            # seed 002's blow-out plant, continuous air supply (Eqs. 44-45, reward Eq. 48); the tasks are
-            # guide-vane openings: the thesis's closed vanes (g_min) and its Table 20 openings
-            "pump_turbine", "PumpTurbine-Continuous-v0", (ScalarParam("guide_vane", 0.001, 0.034),),
-            env_reward, tuple({"guide_vane": g} for g in (0.001, 0.006, 0.014, 0.034)),
-            doc="blow the water out of a pump-turbine housing and hold it between h_crit and h_blow-out "
-                "(guide-vane opening in m; 121 samples of 1 s)",
-            params_to_env=True, register=_register_pump_turbine,
         ),
     )
 }

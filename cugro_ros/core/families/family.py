@@ -36,9 +36,10 @@ class RobotSpaces:
 
 @dataclass(frozen=True)
 class TaskFamily:
-    """One family of tasks. Built in (core/families/builtin.py), or defined by a mapping in a task file or a
-    package's entry point (core/families/definition.py); `definition` is that mapping, which every spec of
-    the family carries so that a dataset or checkpoint can make its env again."""
+    """One family of tasks. Built in (core/families/builtin.py, or a project's table named in core/projects.py),
+    or defined by a mapping in a task file or a package's entry point (core/families/definition.py);
+    `definition` is that mapping, which every spec of the family carries so that a dataset or checkpoint can
+    make its env again."""
 
     name: str
     env_id: str

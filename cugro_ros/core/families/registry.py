@@ -1,5 +1,6 @@
-"""Which families exist: the built-in ones, those packages add through the `cugro_ros.task_families`
-entry-point group, and those a spec or task file defines (core/families/definition.py).
+"""Which families exist: the built-in ones (the shared MuJoCo families and those the suite's projects
+register, core/projects.py), those packages add through the `cugro_ros.task_families` entry-point group,
+and those a spec or task file defines (core/families/definition.py).
 
 A package adds a family with, in its pyproject.toml::
 
@@ -15,12 +16,22 @@ import functools
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
-from cugro_ros.core.families.builtin import BUILTIN_FAMILIES
+from cugro_ros.core.families.builtin import MUJOCO_FAMILIES
 from cugro_ros.core.families.definition import family_from_definition
 from cugro_ros.core.families.family import TaskFamily
 from cugro_ros.core.families.params import TaskSpecError
+from cugro_ros.core.projects import FAMILY_TABLES, load_table
 
 ENTRY_POINT_GROUP = "cugro_ros.task_families"
+
+
+@functools.cache
+def builtin_families() -> dict[str, TaskFamily]:
+    """The families the suite ships, by name: the shared ones, then each project's (read on first use)."""
+    families = dict(MUJOCO_FAMILIES)
+    for reference in FAMILY_TABLES:
+        families.update((family.name, family) for family in load_table(reference))
+    return families
 
 
 def _provider(ep: EntryPoint) -> str:
@@ -30,7 +41,7 @@ def _provider(ep: EntryPoint) -> str:
 
 def _load(ep: EntryPoint) -> TaskFamily:
     where = f"entry point {ENTRY_POINT_GROUP}: {ep.name} = {ep.value}"
-    if ep.name in BUILTIN_FAMILIES:
+    if ep.name in builtin_families():
         raise TaskSpecError(f"{where}: '{ep.name}' is a built-in family's name")
     try:
         obj = ep.load()
@@ -57,15 +68,15 @@ def entry_point_families() -> tuple[dict[str, TaskFamily], dict[str, str]]:
 
 def known_families() -> dict[str, TaskFamily]:
     """Every usable family by name: built in first, then entry points."""
-    return {**BUILTIN_FAMILIES, **entry_point_families()[0]}
+    return {**builtin_families(), **entry_point_families()[0]}
 
 
 def get_family(name: Any) -> TaskFamily:
     """The built-in or entry-point family called `name`."""
     if not isinstance(name, str):
         raise TaskSpecError(f"task spec field 'family' must be a string, got {type(name).__name__}")
-    if name in BUILTIN_FAMILIES:
-        return BUILTIN_FAMILIES[name]
+    if name in builtin_families():
+        return builtin_families()[name]
     families, errors = entry_point_families()
     if name in families:
         return families[name]
@@ -92,7 +103,7 @@ def family_of(name: Any, definition: dict[str, Any] | None) -> TaskFamily:
     """The family of a spec: its own definition when it carries one, else the one registered by name."""
     if definition is None:
         return get_family(name)
-    if name in BUILTIN_FAMILIES:
+    if name in builtin_families():
         raise TaskSpecError(f"task spec of built-in family '{name}' carries a definition")
     family = family_from_definition(definition, "task spec field 'definition'")
     if family.name != name:

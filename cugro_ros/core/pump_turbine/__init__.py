@@ -1,7 +1,7 @@
-"""The pumped-storage blow-out plant of seed 002 (a reversible pump-turbine's housing blown out with
-compressed air): the reduced plant model, its gymnasium env in the thesis's three set-ups, the
-hysteresis and PID controllers, and the calibration against the thesis's Table 6
-(docs/pump_turbine.md)."""
+"""The pump-turbine thesis of seed 002: the pumped-storage blow-out plant (a reversible pump-turbine's
+housing blown out with compressed air), its reduced model, its gymnasium env in the thesis's three
+set-ups, the hysteresis and PID controllers, the calibration against the thesis's Table 6, the thesis's
+agents (agents/) and their training (docs/pump_turbine.md); the `pump_turbine` task family (family.py)."""
 
 from cugro_ros.core.pump_turbine.env import ENV_IDS, PumpTurbineEnv, register_envs
 from cugro_ros.core.pump_turbine.plant import PlantError, PlantParams

@@ -9,7 +9,7 @@ evaluate --deterministic` takes it exactly, with other random draws after it), t
 import json
 import sys
 
-from cugro_ros.core.evaluation.episodes import evaluate_checkpoint
+from cugro_ros.core.cugro.evaluation import evaluate_checkpoint
 
 path = sys.argv[1]
 variants = {"default": {}, "bc_1sample": dict(num_candidates=1, num_selected=1),

@@ -38,6 +38,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from cugro_ros.core.agents.networks import QNetwork, action_scaling, adam, mlp, seeded_init, soft_update
+from cugro_ros.core.agents.quantile import IQNActor, cosine_embedding, huber_quantile_loss
 from cugro_ros.core.agents.replay import Batch
 
 ACTORS = ("iqn", "aiqn")
@@ -79,28 +80,6 @@ class GACConfig:
                              f"needed, got {self}")
 
 
-def cosine_embedding(tau: torch.Tensor, features: int) -> torch.Tensor:
-    """cos(pi i tau) for i = 0 .. features-1, over the last dimension: (..., d) -> (..., d * features)."""
-    i = torch.arange(features, dtype=tau.dtype, device=tau.device)
-    return torch.cos(math.pi * tau[..., None] * i).flatten(-2)
-
-
-class IQNActor(nn.Module):
-    """G(s, tau) in [-1, 1]^A: psi(s) * phi(tau) (Hadamard product, as IQN combines them) -> MLP -> tanh."""
-
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], features: int):
-        super().__init__()
-        self.act_dim, self.features = act_dim, features
-        width = hidden[0]
-        self.state = nn.Sequential(nn.Linear(obs_dim, width), nn.ReLU())
-        self.quantile = nn.Sequential(nn.Linear(act_dim * features, width), nn.ReLU())
-        self.head = mlp(width, act_dim, hidden[1:])
-
-    def forward(self, obs: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-        """obs (B, obs_dim), tau (B, A) -> (B, A)."""
-        return torch.tanh(self.head(self.state(obs) * self.quantile(cosine_embedding(tau, self.features))))
-
-
 class AIQNActor(nn.Module):
     """G(s, tau)_j = g(psi(s), a_<j, j, tau_j): one shared network called once per action dimension,
     the previous dimensions' actions as input (zeros past j), the dimension as a one-hot."""
@@ -132,14 +111,6 @@ class AIQNActor(nn.Module):
             out = out.clone()
             out[:, j] = self.dimension(s, previous, j, tau[:, j])
         return out
-
-
-def huber_quantile_loss(target: torch.Tensor, prediction: torch.Tensor, tau: torch.Tensor,
-                        kappa: float) -> torch.Tensor:
-    """Report Eqs. 4-5, elementwise: |tau - 1{u < 0}| L_kappa(u) / kappa with u = target - prediction."""
-    u = target - prediction
-    huber = torch.where(u.abs() <= kappa, 0.5 * u ** 2, kappa * (u.abs() - 0.5 * kappa))
-    return (tau - (u.detach() < 0).float()).abs() * huber / kappa
 
 
 def positive_advantage(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cugro_ros.core.agents.value_based import EpsilonGreedy, ValueBasedAgent
+from cugro_ros.core.pump_turbine.agents.value_based import EpsilonGreedy, ValueBasedAgent
 from cugro_ros.core.simulation import Transition
 
 

@@ -16,7 +16,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from cugro_ros.core.agents.on_policy import OnPolicyAgent, OnPolicyConfig, Rollout, gaussian_entropy, gaussian_log_prob
+from cugro_ros.core.pump_turbine.agents.on_policy import (
+    OnPolicyAgent,
+    OnPolicyConfig,
+    Rollout,
+    gaussian_entropy,
+    gaussian_log_prob,
+)
 
 
 @dataclass(frozen=True)

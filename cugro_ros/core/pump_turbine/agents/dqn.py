@@ -21,7 +21,7 @@ import torch
 
 from cugro_ros.core.agents.networks import soft_update
 from cugro_ros.core.agents.replay import Batch
-from cugro_ros.core.agents.value_based import EpsilonGreedy, ValueBasedAgent
+from cugro_ros.core.pump_turbine.agents.value_based import EpsilonGreedy, ValueBasedAgent
 
 
 @dataclass(frozen=True)

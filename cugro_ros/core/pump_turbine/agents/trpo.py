@@ -20,7 +20,13 @@ from typing import ClassVar
 
 import torch
 
-from cugro_ros.core.agents.on_policy import OnPolicyAgent, OnPolicyConfig, Rollout, gaussian_entropy, gaussian_log_prob
+from cugro_ros.core.pump_turbine.agents.on_policy import (
+    OnPolicyAgent,
+    OnPolicyConfig,
+    Rollout,
+    gaussian_entropy,
+    gaussian_log_prob,
+)
 
 
 @dataclass(frozen=True)
