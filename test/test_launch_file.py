@@ -83,8 +83,11 @@ def test_launch_records_learns_serves_every_task_and_stops_on_ctrl_c(tmp_path, r
             names = {node: f"{namespace}{'/' + node.namespace if node.namespace else ''}/{node.name}"
                      for node in NODES}
             wait_for_nodes(*names.values())
-            with ThreadPoolExecutor(len(names)) as pool:   # six users at six terminals: the calls mostly wait
-                got = dict(zip(names, pool.map(lambda full: ros2("param", "get", full, "use_sim_time").stdout,
+            # Three at a time: six `ros2 param get` processes at once beside the six nodes on 2 cores left one
+            # that had printed its answer hanging in its own shutdown past 30 s (once, fresh-clone CI).
+            with ThreadPoolExecutor(3) as pool:
+                got = dict(zip(names, pool.map(lambda full: ros2("param", "get", full, "use_sim_time",
+                                                                 timeout=60).stdout,
                                                names.values()), strict=True))
             for node, full in names.items():
                 assert ("True" in got[node]) != node.publishes_clock, f"{full} use_sim_time: {got[node]}"
