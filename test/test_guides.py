@@ -18,6 +18,7 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 from helpers import subprocess_env
 
 from cugro_ros.core.data import read_dataset
@@ -113,6 +114,13 @@ def test_your_environment_guide(tmp_path):
     assert "my_pendulum" in results[3].stdout                     # cugro evaluate's table names the tasks
     doc = json.loads((tmp_path / "pipeline_run" / "results.json").read_text())
     assert doc["pipeline"]["complete"] and len(doc["methods"]["cugro"]["returns"]) == 2
+    # the pipeline's datasets: the family's definition recorded, the file's horizon (the profile's is 40)
+    recorded = [read_dataset(f) for f in sorted((tmp_path / "pipeline_run" / "datasets").glob("*.mcap"))]
+    assert [d.spec.definition for d in recorded] == [{"name": "my_pendulum", "env_id": "Pendulum-v1"}] * 2
+    assert [(d.spec.params["g"], d.spec.horizon) for d in recorded] == [(9.81, 100), (5.0, 100)]
+    params = yaml.safe_load((tmp_path / "pipeline_run" / "params.yaml").read_text())
+    assert params["simulator"]["ros__parameters"]["task_file"] == str(tmp_path / "my_pendulum.yaml")
+    assert "family" not in params["simulator"]["ros__parameters"]
 
 
 def _robot_counts(output: str) -> dict[str, int]:

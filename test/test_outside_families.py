@@ -2,7 +2,9 @@
 file, and a family a separate package adds through the `cugro_ros.task_families` entry point (an
 installed distribution's entry_points.txt, found by importlib.metadata as pip leaves it). Both go
 through the commands (`cugro tasks`, `collect`, `train`, `evaluate`) and through `cugro pipeline`:
-collect, record, learn at the switch, serve and evaluate over topics, every node a process."""
+collect, record, learn at the switch, serve and evaluate over topics, every node a process (a gymnasium
+env named only in a task file goes through `cugro pipeline --task-file` in test_guides.py, as
+docs/your-environment.md has it)."""
 
 from __future__ import annotations
 
@@ -149,21 +151,6 @@ def _run_pipeline(tmp_path: pathlib.Path, *args: str, site: pathlib.Path | None 
     assert sorted(p.name for p in (out / "checkpoints").iterdir() if p.name.startswith("task_")) == \
         ["task_00", "task_01"]
     return datasets, result
-
-
-@pytest.mark.skipif(not INSTALLED, reason="run scripts/setup.sh (colcon build) first")
-def test_a_gymnasium_env_named_only_in_a_task_file_runs_through_the_pipeline(tmp_path):
-    (tmp_path / "pendulum.yaml").write_text(
-        "family: {name: my_pendulum, env_id: Pendulum-v1}\nhorizon: 30\n"
-        "tasks:\n  - params: {g: 9.81}\n  - params: {g: 5.0}\n")
-    # the shipped profile by name, the file relative to the working directory, as a user runs it
-    datasets, _ = _run_pipeline(tmp_path, "--config", "test", "--task-file", "pendulum.yaml")
-    assert [d.spec.definition for d in datasets] == [{"name": "my_pendulum", "env_id": "Pendulum-v1"}] * 2
-    assert [d.spec.params["g"] for d in datasets] == [9.81, 5.0] and datasets[0].obs.shape[1] == 3
-    assert [d.spec.horizon for d in datasets] == [30, 30]                 # the file's, not the profile's (40)
-    params = yaml.safe_load((tmp_path / "run" / "params.yaml").read_text())
-    assert params["simulator"]["ros__parameters"]["task_file"] == str(tmp_path / "pendulum.yaml")
-    assert "family" not in params["simulator"]["ros__parameters"]
 
 
 @pytest.mark.skipif(not INSTALLED, reason="run scripts/setup.sh (colcon build) first")
