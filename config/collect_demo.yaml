@@ -1,4 +1,4 @@
-# The README's short demo (scripts/run.sh): under a minute per task on an idle core, paper hyperparameters.
+# A short demo collection: paper hyperparameters with a small budget (docs/collection.md).
 steps: 5000
 warmup_steps: 1000
 updates_per_step: 1

@@ -353,7 +353,7 @@ def test_simulator_to_recorder_end_to_end(rclpy_context, tmp_path: Path):
         helpers.spin_until(executor, condition, what, timeout, describe=lambda: (
             f"recorder {recorder.stats()}; driver: {len(driver.transitions)} transitions, budget {driver.budget}, "
             f"unanswered {driver._unanswered}, action readers {driver.action_pub.get_subscription_count()}; "
-            f"simulator phase {sim._phase}"))
+            f"simulator phase {sim.loop.phase}"))
 
     steps = (90, 60)
     try:

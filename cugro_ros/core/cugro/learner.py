@@ -19,7 +19,7 @@ the learner calls them on its state (learner_state.py), the training phases are 
     critic    (Q^K(s, a) - G_tilde)^2 on D_K  +  lambda * sum_{k<K} mean (Q^k(s_hat, a_hat) - Q_old^k)^2;
               optional SfBC value iterations re-target head K and refit.
 
-Normalisation (see docs/learner.md, "Frames"): the state model always works in per-task min-max
+Normalisation (see docs/learner.md, "Normalisation frames"): the state model always works in per-task min-max
 space (it is task-conditioned and generates task k's states in task k's box). The paper's behavior
 model is NOT task-conditioned; by default (`normalization.policy_frame: global`) it and the critic see states
 and actions normalised with the union of all seen tasks' bounds, which grows when a task with a wider
