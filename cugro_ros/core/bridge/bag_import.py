@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from cugro_ros.core.bridge.mapping import IOMapping, MappingError
+from cugro_ros.core.bridge.mapping import IOMapping
 from cugro_ros.core.bridge.transitions import TransitionAssembler
 
 
@@ -37,19 +37,15 @@ def import_bag(bag: str | os.PathLike, mapping: IOMapping, spec, out: str | os.P
     sizes). Returns the report: the assembler's counts, the output path, the returns and how many
     actions lie outside the task's action bounds.
     """
+    from cugro_ros.core.bridge.recording import check_fits
     from cugro_ros.core.data.dataset import Dataset
     from cugro_ros.core.data.mcap_io import write_dataset
-    from cugro_ros.core.tasks import action_bounds, env_dims
+    from cugro_ros.core.tasks import action_bounds
 
     bag = Path(bag)
     if not overwrite and os.path.exists(out):
         raise BagImportError(f"{out}: the output file exists (--force / overwrite=True replaces it)")
-    if mapping.reward is None:
-        raise MappingError(f"{mapping.source}: reward: required to import a bag (a topic or a function)")
-    dims = env_dims(spec)
-    if dims != (mapping.observation_size, mapping.action_size):
-        raise BagImportError(f"{mapping.source}: the mapping gives observation/action sizes {mapping.observation_size}"
-                             f"/{mapping.action_size}; task {spec.describe()} has {dims[0]}/{dims[1]}")
+    check_fits(mapping, spec)
     assembler = TransitionAssembler(mapping, reorder_s=reorder_s)
     first_ns = _read(bag, mapping, assembler)
     counts = assembler.finish()

@@ -32,7 +32,7 @@ def check_fits(mapping: IOMapping, spec: TaskSpec) -> tuple[int, int]:
         raise MappingError(f"{mapping.source}: the mapping gives observation/action sizes {mapping.observation_size}"
                            f"/{mapping.action_size}; task {spec.describe()} has {dims[0]}/{dims[1]}")
     if mapping.reward is None:
-        raise MappingError(f"{mapping.source}: reward: required to record a dataset (a topic or a function)")
+        raise MappingError(f"{mapping.source}: reward: required to make a dataset (a topic or a function)")
     return dims
 
 
