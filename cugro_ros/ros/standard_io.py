@@ -17,7 +17,6 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,23 +29,12 @@ from std_msgs.msg import Bool, Float32, Float64, Float64MultiArray
 
 from cugro_ros.core.bridge.assembler import ObservationAssembler, StaleObservation
 from cugro_ros.core.bridge.fields import FieldError, fill_action
-from cugro_ros.core.bridge.mapping import IOMapping, MappingError, load_mapping
+from cugro_ros.core.bridge.mapping import IOMapping
 from cugro_ros.core.profiles import ConfigError
 from cugro_ros.ros import common
 
 # Why a decision due was not taken (counted per reason, reported on /diagnostics).
 INPUT_REJECT_REASONS = ("bad_input", "missing_input", "stale_input")
-
-
-def read_mapping(path: str, parameter: str = "io_mapping") -> IOMapping:
-    """The mapping file a parameter names (relative: to the working directory); ConfigError naming both."""
-    file = Path(path).expanduser()
-    if not file.is_file():
-        raise ConfigError(f"{parameter}: mapping file '{path}' not found (working directory {Path.cwd()})")
-    try:
-        return load_mapping(file)
-    except MappingError as exc:
-        raise ConfigError(f"{parameter}: {exc}") from None
 
 
 # Every type a mapping may name (core/bridge/mapping.py checks the names; this is their rclpy class).

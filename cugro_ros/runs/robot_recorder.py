@@ -44,18 +44,26 @@ class RobotRecorderSetup:
     path: Path
 
 
+def read_mapping(path: str, parameter: str = "io_mapping") -> IOMapping:
+    """The mapping file a parameter names (relative: to the working directory); ConfigError naming both."""
+    file = Path(path).expanduser()
+    if not file.is_file():
+        raise ConfigError(f"{parameter}: mapping file '{path}' not found (working directory {Path.cwd()})")
+    try:
+        return load_mapping(file)
+    except MappingError as exc:
+        raise ConfigError(f"{parameter}: {exc}") from None
+
+
 def load_robot_task(io_mapping: str, task_file: str, task_index: int) -> tuple[IOMapping, TaskSpec]:
     """The mapping and the task a robot's data belong to, checked against each other (the robot_recorder's
     and the robot collector's parameters); ConfigError naming the parameter."""
     for name, value in (("io_mapping", io_mapping), ("task_file", task_file)):
         if not value:
             raise ConfigError(f"{name} is required")
-        if not Path(value).is_file():
-            raise ConfigError(f"{name}: '{value}' not found (working directory {Path.cwd()})")
-    try:
-        mapping = load_mapping(io_mapping)
-    except MappingError as exc:
-        raise ConfigError(f"io_mapping: {exc}") from None
+    if not Path(task_file).is_file():
+        raise ConfigError(f"task_file: '{task_file}' not found (working directory {Path.cwd()})")
+    mapping = read_mapping(io_mapping)
     try:
         tasks = load_task_file(task_file)
     except TaskSpecError as exc:

@@ -12,10 +12,9 @@ on (paths must be complete checkpoints inside `checkpoint_roots`, runs/paths.py)
 (latched JSON) is the checkpoint in service; `~/hold` (std_srvs/SetBool) holds reloads; `/diagnostics`
 has decision times and the counts of served and rejected observations by reason.
 
-With `io_mapping` (docs/mapping.md), the robot's own topics replace `observation` and `action`
-(ros/standard_io.py). A bad observation (wrong length, NaN/inf, beyond float32, or a stale, missing
-or malformed input) is refused and counted, and no non-finite action is ever published. What is not
-ROS (parameters, loading, heads, reloads, status) is runs/policy_serving.py.
+With `io_mapping` (docs/mapping.md), the robot's own topics replace `observation` and `action` (ros/standard_io.py).
+A bad observation (wrong length, NaN/inf, beyond float32; a stale, missing or malformed input) is refused and
+counted; no non-finite action is ever published. The non-ROS parts are in runs/policy_serving.py.
 """
 
 from __future__ import annotations
@@ -85,7 +84,8 @@ class PolicyNode(Node):
 
     def _make_endpoints(self, p: PolicyParams) -> None:
         if p.io_mapping:
-            from cugro_ros.ros.standard_io import StandardIO, read_mapping
+            from cugro_ros.ros.standard_io import StandardIO
+            from cugro_ros.runs.robot_recorder import read_mapping
 
             self._io = StandardIO(self, read_mapping(p.io_mapping), self._on_vector, self.rejected)
         else:
