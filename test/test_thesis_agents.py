@@ -286,7 +286,7 @@ def test_a_study_writes_its_numbers_and_plots_and_resumes(tmp_path, capsys):
 
 
 def test_the_learning_rate_grid_is_laid_out_by_actor_and_critic_rate():
-    from cugro_ros.runs.pump_turbine_studies import learning_rate_grid
+    from cugro_ros.runs.pump_turbine_study_tables import learning_rate_grid
 
     def cell(a, c, best):
         return {"agent": "ppo", "overrides": {"actor_lr": a, "critic_lr": c},
@@ -376,7 +376,8 @@ def test_ppo_updates_at_each_episodes_end_when_asked_as_matlabs_ppo_does():
 
 def test_the_matlab_study_changes_one_difference_at_a_time_from_the_thesiss_ppo():
     from cugro_ros.core.agents import make_config
-    from cugro_ros.runs.pump_turbine_studies import THESIS_PPO, _percent_keys, _range_of, studies
+    from cugro_ros.runs.pump_turbine_studies import THESIS_PPO, _percent_keys, studies
+    from cugro_ros.runs.pump_turbine_study_tables import _range_of
 
     exps = {e.name: e for e in studies()["matlab"]}
     assert exps["M0"].overrides == THESIS_PPO and exps["M0"].sample_time == 1.0
@@ -391,7 +392,7 @@ def test_the_matlab_study_changes_one_difference_at_a_time_from_the_thesiss_ppo(
 
 def test_the_pid_replayed_for_fig_15_is_the_continuous_optimum():
     from cugro_ros.core.pump_turbine.training import reference_returns
-    from cugro_ros.runs.pump_turbine_studies import pid_trajectory
+    from cugro_ros.runs.pump_turbine_study_plots import pid_trajectory
 
     heights, air, total = pid_trajectory(1.0)
     assert len(heights) == 122 and len(air) == 121

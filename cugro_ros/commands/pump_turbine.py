@@ -89,7 +89,8 @@ def run_train(args: argparse.Namespace) -> int:
 def run_study(args: argparse.Namespace) -> int:
     import sys
 
-    from cugro_ros.runs.pump_turbine_studies import difference_table, markdown_table, run_study, validation_table
+    from cugro_ros.runs.pump_turbine_studies import run_study
+    from cugro_ros.runs.pump_turbine_study_tables import difference_table, markdown_table, validation_table
 
     try:
         seeds = parse_seeds(args.seeds)

@@ -6,10 +6,9 @@ A study is a list of experiments (an agent, its hyperparameter overrides, the se
 every seed. Every finished run is written at once to OUT/runs/<experiment>_seed<S>.json (a rerun
 skips it: a killed study resumes), then OUT/study.json gathers them: per experiment the runs, the
 mean and spread of the best 15-episode average and of the episodes to each Table 6 threshold (with
-how many seeds reached it), and the learnable parameters of its networks. PNGs: the training curves
-(mean and min-max band over seeds), and for the network and hyperparameter studies the episodes to
-threshold against the parameters / the varied value (Figs. 19-28). Every run's trained policy is
-also run on the unseen initial heights and guide-vane openings of Tables 19-20 (six deterministic
+how many seeds reached it), and the learnable parameters of its networks. The PNGs are
+runs/pump_turbine_study_plots.py's, the Markdown tables runs/pump_turbine_study_tables.py's. Every run's
+trained policy is also run on the unseen initial heights and guide-vane openings of Tables 19-20 (six deterministic
 episodes; the `validation` study is the thesis's pair, DQN D1.11 and PPO C1.5).
 
 Names follow the thesis's experiment names where one exists (D1.11, C4.6, ...).
@@ -18,14 +17,11 @@ Names follow the thesis's experiment names where one exists (D1.11, C4.6, ...).
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from cugro_ros.core.evaluation.aggregate import stats
 from cugro_ros.core.files import write_json_atomic
@@ -171,11 +167,6 @@ def matlab_differences() -> list[Experiment]:
     ]
 
 
-def _mean_std(s: dict[str, Any], digits: int) -> str:
-    """'mean +- std' of a core.evaluation.aggregate.stats entry (std 0 for a single seed)."""
-    return f"{s['mean']:.{digits}f} +- {s['std'] or 0.0:.{digits}f}"
-
-
 def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """Best 15-episode average and episodes to each threshold over the seeds (unreached runs counted apart),
     each as core.evaluation.aggregate.stats gives it (mean, std, 95 % interval, n)."""
@@ -265,6 +256,8 @@ def run_study(name: str, out: str | os.PathLike, seeds: list[int], episodes: int
         if all("validation" in r for r in runs):
             document["experiments"][e.name]["validation"] = validation_summary(runs)
     write_json_atomic(out / "study.json", document)
+    from cugro_ros.runs.pump_turbine_study_plots import plot_study  # matplotlib only here
+
     plot_study(document, out)
     return document
 
@@ -295,238 +288,3 @@ def validation_summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
 def _brief(ev: dict[str, Any]) -> dict[str, Any]:
     return {"return": ev["return"], "held_band": ev["held_band"], "reached_band_at_s": ev["reached_band_at_s"],
             "heights": [round(h, 4) for h in ev["heights"]], "air": [round(a, 3) for a in ev["air"]]}
-
-
-def _save(fig, path: Path) -> Path:
-    """Lay out, write (110 dpi) and close a figure; its path."""
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def plot_study(document: dict[str, Any], out: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from cugro_ros.core.pump_turbine.training import moving_average
-
-    paths = []
-    exps = document["experiments"]
-    groups: dict[str, list[str]] = {}
-    for name, e in exps.items():
-        if document["study"] == "matlab":    # one panel each: the experiments differ in sample time (scale)
-            title = f"{name} ({e['agent']}, {e['sample_time']:g} s): {e['label']}"
-        else:
-            title = e["label"] if document["study"] == "hyper" else f"{e['agent']} ({e['set_up']})"
-        groups.setdefault(title, []).append(name)
-    cols = min(3, len(groups))
-    rows = math.ceil(len(groups) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 3.6 * rows), squeeze=False)
-    for ax, (title, names) in zip(axes.flat, groups.items(), strict=False):
-        for name in names:
-            curves = np.stack([moving_average(r["returns"]) for r in exps[name]["runs"]])
-            x = np.arange(1, curves.shape[1] + 1)
-            line, = ax.plot(x, curves.mean(0), lw=1, label=f"{name} {exps[name]['label']}".strip())
-            ax.fill_between(x, curves.min(0), curves.max(0), color=line.get_color(), alpha=0.2)
-        set_up = exps[names[0]]["set_up"]
-        levels = exps[names[0]].get("thresholds") or document["thresholds"]["discrete" if set_up == "discrete"
-                                                                             else "continuous"]
-        ax.axhline(levels["95"], color="k", ls="--", lw=0.8,
-                   label="95 % of the optimum" + (" (continuous PID)" if set_up == "extended" else ""))
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("episode")
-        ax.set_ylabel("15-episode average return")
-        ax.legend(fontsize=6)
-    for ax in list(axes.flat)[len(groups):]:
-        ax.axis("off")
-    paths.append(_save(fig, out / f"{document['study']}_curves.png"))
-    if document["study"] in ("network", "hyper"):
-        fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 3.6), squeeze=False)
-        for ax, (title, names) in zip(axes.flat, groups.items(), strict=True):
-            for p in ("90", "95", "98", "99"):
-                xs, ys = [], []
-                for name in names:
-                    e = exps[name]
-                    value = e["summary"]["episodes_to"][p]["mean"]
-                    if value is not None:
-                        xs.append(e["learnable_parameters"] if document["study"] == "network" else e["axis"])
-                        ys.append(value)
-                ax.plot(xs, ys, "o-", ms=3, lw=1, label=f"{p} %")
-            ax.set_xscale("log")
-            ax.set_xlabel("learnable parameters" if document["study"] == "network" else title)
-            ax.set_ylabel("episodes to threshold (mean over seeds that reached it)")
-            ax.set_title(title, fontsize=9)
-            ax.legend(fontsize=7)
-        paths.append(_save(fig, out / f"{document['study']}_episodes_to_threshold.png"))
-    if document["study"] == "matlab" and {"M6", "M8", "M9"} <= set(exps):   # Figs. 31-32 at M6's settings
-        fig, ax = plt.subplots(figsize=(6.5, 3.8))
-        for name in ("M9", "M8", "M6"):
-            curves = np.stack([moving_average(r["returns"]) for r in exps[name]["runs"]])
-            x = np.arange(1, curves.shape[1] + 1)
-            for i, curve in enumerate(curves):
-                ax.plot(x, curve, lw=0.8, color={"M6": "C1", "M8": "C3", "M9": "C0"}[name],
-                        label=f"{exps[name]['agent'].upper()} ({name}), each seed" if i == 0 else None)
-        ax.axhline(document["thresholds"]["continuous"]["95"], color="k", ls="--", lw=0.8, label="95 % of the optimum")
-        ax.set_xlabel("episode")
-        ax.set_ylabel("15-episode average return")
-        ax.set_title("AC, TRPO and PPO at M6's settings (Figs. 31-32, NN3.5)", fontsize=9)
-        ax.legend(fontsize=7)
-        paths.append(_save(fig, out / f"{document['study']}_fig31_32.png"))
-    for name, e in exps.items():
-        if document["study"] == "matlab" and all("nominal" in r for r in e["runs"]):
-            paths.append(plot_policy_vs_pid(e, out / f"{document['study']}_{name}_policy_vs_pid.png",
-                                            f"{name}: {e['label']}"))
-    grid = learning_rate_grid(document)
-    if grid is not None:   # Fig. 27: the best average over the actor and critic learning rates
-        actor, critic, best = grid
-        fig, ax = plt.subplots(figsize=(5.2, 4.2))
-        image = ax.imshow(best, origin="lower", cmap="viridis")
-        ax.set_xticks(range(len(critic)), [f"{c:g}" for c in critic])
-        ax.set_yticks(range(len(actor)), [f"{a:g}" for a in actor])
-        for (i, j), value in np.ndenumerate(best):
-            if np.isfinite(value):
-                ax.text(j, i, f"{round(value):d}", ha="center", va="center", fontsize=7,
-                        color="k" if image.norm(value) > 0.6 else "w")
-        if actor == critic:
-            ax.plot([0, len(actor) - 1], [0, len(actor) - 1], "r-", lw=0.8, label="equal rates")
-        ax.set_xlabel("critic learning rate")
-        ax.set_ylabel("actor learning rate")
-        ax.set_title("best 15-episode average, mean over seeds", fontsize=9)
-        fig.colorbar(image, ax=ax)
-        paths.append(_save(fig, out / f"{document['study']}_lr_grid.png"))
-    return paths
-
-
-def pid_trajectory(sample_time: float = 1.0) -> tuple[list[float], list[float], float]:
-    """(heights, air in %, return) of this plant's best PID controller (the continuous optimum) at
-    `sample_time`, one deterministic episode in the env."""
-    from cugro_ros.core.pump_turbine.controllers import best_pid
-    from cugro_ros.core.pump_turbine.training import make_env
-
-    env = make_env("continuous", sample_time=sample_time)
-    pid = best_pid(env.params)[0]
-    obs, _ = env.reset()
-    heights, air, total, state = [env.params.h_init], [], 0.0, {}
-    while True:
-        action = pid.act(obs, state, env.params.sample_time)
-        obs, reward, _, truncated, _ = env.step(action)
-        heights.append(env._h)
-        air.append(float(action[0]))
-        total += reward
-        if truncated:
-            return heights, air, total
-
-
-def plot_policy_vs_pid(experiment: dict[str, Any], path: Path, title: str) -> Path:
-    """Fig. 15: water level h_t and air supply a_t over time, each seed's trained policy (deterministic,
-    solid) against the best PID (dashed), with the blow-out and critical heights."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    dt = experiment["sample_time"]
-    p = PlantParams()
-    pid_h, pid_a, pid_return = pid_trajectory(dt)
-    fig, (ax_h, ax_a) = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True)
-    t_h = np.arange(len(pid_h)) * dt
-    ax_h.plot(t_h, pid_h, "k--", lw=1.2, label=f"PID (return {pid_return:.1f})")
-    ax_a.plot(t_h[:-1], pid_a, "k--", lw=1.2, drawstyle="steps-post", label="PID")
-    for r in experiment["runs"]:
-        nominal = r["nominal"]
-        line, = ax_h.plot(t_h[:len(nominal["heights"])], nominal["heights"], lw=1,
-                          label=f"seed {r['seed']} (return {nominal['return']:.1f})")
-        ax_a.plot(t_h[:len(nominal["air"])], nominal["air"], lw=1, color=line.get_color(), drawstyle="steps-post",
-                  label=f"seed {r['seed']}")
-    for level, name in ((p.h_blow_out, "blow-out height"), (p.h_crit, "critical height")):
-        ax_h.axhline(level, color="grey", lw=0.6, ls=":")
-        ax_h.text(t_h[-1], level, name, fontsize=6, ha="right", va="bottom", color="grey")
-    ax_h.set_ylabel("water level h_t [m]")
-    ax_a.set_ylabel("air supply a_t [%]")
-    ax_a.set_xlabel("t [s]")
-    ax_h.set_title(title, fontsize=9)
-    ax_h.legend(fontsize=6)
-    ax_a.legend(fontsize=6)
-    return _save(fig, path)
-
-
-def difference_table(document: dict[str, Any]) -> str:
-    """The `matlab` study: per experiment its label, sample time, best 15-episode average per seed as a
-    fraction of the way from no action to the optimum (Table 6's scale), and episodes to 90 / 95 %."""
-    lines = ["| experiment | agent | what changes | sample time | best average, % of optimum, per seed | "
-             "episodes to 90 % | to 95 % |", "|---|---|---|---|---|---|---|"]
-    for name, e in document["experiments"].items():
-        levels = e.get("thresholds") or document["thresholds"]["continuous"]
-        lo, hi = _range_of(levels)
-        fractions = [100.0 * (r["best_average"] - lo) / (hi - lo) for r in e["runs"]]
-        s = e["summary"]
-
-        def to(p: str, s=s) -> str:
-            t = s["episodes_to"][p]
-            return f"{t['mean']:.0f} ({t['reached']}/{t['of']})" if t["mean"] is not None else f"- (0/{t['of']})"
-
-        per_seed = " / ".join(f"{f if abs(f) >= 0.5 else 0.0:.0f}" for f in fractions)
-        lines.append(f"| {name} | {e['agent']} | {e['label']} | {e['sample_time']:g} s | {per_seed} | "
-                     f"{to('90')} | {to('95')} |")
-    return "\n".join(lines)
-
-
-def _range_of(levels: dict[str, float]) -> tuple[float, float]:
-    """(no-action return, optimum) back from the stored thresholds min + p (max - min) at 90 and 99 %."""
-    span = (levels["99"] - levels["90"]) / 0.09
-    return levels["90"] - 0.9 * span, levels["90"] - 0.9 * span + span
-
-
-def learning_rate_grid(document: dict[str, Any]) -> tuple[list[float], list[float], np.ndarray] | None:
-    """The PPO experiments that vary both learning rates (Table 13) as (actor rates, critic rates, best
-    average mean over seeds, NaN where a cell was not run); None unless at least two of each were run."""
-    cells = {(e["overrides"]["actor_lr"], e["overrides"]["critic_lr"]): e["summary"]["best_average"]["mean"]
-             for e in document["experiments"].values()
-             if e["agent"] == "ppo" and {"actor_lr", "critic_lr"} <= set(e["overrides"])}
-    actor = sorted({a for a, _ in cells})
-    critic = sorted({c for _, c in cells})
-    if len(actor) < 2 or len(critic) < 2:
-        return None
-    best = np.full((len(actor), len(critic)), np.nan)
-    for (a, c), value in cells.items():
-        best[actor.index(a), critic.index(c)] = np.nan if value is None else value
-    return actor, critic, best
-
-
-def markdown_table(document: dict[str, Any]) -> str:
-    """Per experiment: agent, network, best average (mean +- std), episodes to 95 % (mean, reached/seeds)."""
-    lines = ["| experiment | agent | set-up | parameters | best 15-episode average | episodes to 95 % | to 99 % |",
-             "|---|---|---|---|---|---|---|"]
-    for name, e in document["experiments"].items():
-        s = e["summary"]
-
-        def to(p: str, s=s) -> str:
-            t = s["episodes_to"][p]
-            return f"{t['mean']:.0f} ({t['reached']}/{t['of']})" if t["mean"] is not None else f"- (0/{t['of']})"
-
-        lines.append(f"| {name} | {e['agent']} | {e['set_up']} | {e['learnable_parameters']} | "
-                     f"{_mean_std(s['best_average'], 2)} | {to('95')} | {to('99')} |")
-    return "\n".join(lines)
-
-
-def validation_table(document: dict[str, Any]) -> str:
-    """Tables 19-20 as the thesis runs them: each experiment's trained policies on the unseen initial heights
-    and guide-vane openings: return (mean +- std over seeds) and how many seeds held the level in the band."""
-    rows = [(name, e) for name, e in document["experiments"].items() if "validation" in e]
-    if not rows:
-        return ""
-    keys = list(rows[0][1]["validation"])
-    lines = ["| experiment | agent | " + " | ".join(k.replace("height", "h_init").replace("opening", "g") + " m"
-                                                   for k in keys) + " |", "|---|---|" + "---|" * len(keys)]
-    for name, e in rows:
-        cells = []
-        for k in keys:
-            v = e["validation"][k]
-            cells.append(f"{_mean_std(v['return'], 1)} (held {v['held_band']}/{v['of']})")
-        lines.append(f"| {name} | {e['agent']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
