@@ -11,6 +11,7 @@ from cugro_ros.core.evaluation.aggregate import (
     README_BEGIN,
     README_END,
     aggregate,
+    as_shipped,
     format_aggregate_table,
     format_summary_table,
     gap_closed_interval,
@@ -100,10 +101,39 @@ def test_results_summary_rewrites_and_checks_a_readme(tmp_path, capsys):
     assert "bad.json: not a readable results summary" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(not (ROOT / "docs" / "results" / "summary.json").is_file(), reason="no summary committed yet")
-def test_the_readme_table_is_the_one_the_committed_summary_gives():
-    assert cugro_main(["results-summary", "--summary", str(ROOT / "docs" / "results" / "summary.json"),
+def test_the_readme_table_is_the_shipped_profiles_and_the_record_has_every_entry():
+    """README: only the entries that ran the `cpu` profile as shipped; quality.md: every entry."""
+    summary = str(ROOT / "docs" / "results" / "summary.json")
+    assert cugro_main(["results-summary", "--summary", summary, "--shipped", "cpu",
                        "--readme", str(ROOT / "README.md"), "--check"]) == 0
+    assert cugro_main(["results-summary", "--summary", summary,
+                       "--readme", str(ROOT / "docs" / "experiments" / "quality.md"), "--check"]) == 0
+
+
+def test_only_an_entry_that_ran_the_profile_unchanged_is_as_shipped(tmp_path, capsys):
+    """Seed and evaluation may differ; one other key (here critic.steps) makes the entry not the profile's."""
+    from cugro_ros.core.cugro.config import load_config
+
+    shipped = load_config("test")
+    seeds = {"a": {"collect_seed": 0, "seed": 3}}
+    entries = {}
+    for name, config in (("same", shipped.replace(seed=3)),
+                         ("changed", shipped.replace(**{"critic.steps": shipped.critic.steps + 1})),
+                         ("old", None)):
+        doc = {**_doc({"finetune": 0.5, "cugro": 0.6}), "evaluation": {"episodes": 20, "seed": 70000}}
+        if config is not None:
+            doc["config"] = {**config.to_dict(), "evaluation": {"episodes": 20, "seed": 70000}}
+        entries[name] = summary_entry(aggregate({"a": doc}, seeds))
+    assert [n for n, e in entries.items() if as_shipped(e, shipped.to_dict())] == ["same"]
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps({"families": entries}))
+    capsys.readouterr()
+    assert cugro_main(["results-summary", "--summary", str(summary), "--shipped", "test"]) == 0
+    table = capsys.readouterr().out
+    assert "- same: " in table and "profile `test` as shipped (" in table
+    assert "changed" not in table and "old" not in table
+    assert cugro_main(["results-summary", "--summary", str(summary), "--shipped", "nosuch"]) == 2
+    assert "--shipped nosuch" in capsys.readouterr().err
 
 
 def test_the_table_notes_name_each_entrys_tasks():

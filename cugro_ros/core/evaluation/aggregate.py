@@ -10,7 +10,8 @@ A multi-seed benchmark has one results document (docs/results-schema.md) per run
 
 With one run the std and the interval are None (no spread can be measured from one value).
 `summary_entry` is one family's entry of docs/results/summary.json; `format_summary_table` the
-Markdown table the README shows, generated from that file.
+Markdown table the README shows (the entries of the `cpu` profile as shipped, `as_shipped`) and
+docs/experiments/quality.md shows (every entry), generated from that file.
 """
 
 from __future__ import annotations
@@ -271,6 +272,7 @@ def summary_entry(doc: Mapping[str, Any]) -> dict[str, Any]:
         "tasks": [t.get("params") for t in doc["tasks"]],
         "profile": doc.get("profile"),
         "budget": _budget(doc.get("config") or {}),
+        "config": doc.get("config"),        # the whole learner config: is the entry a profile as shipped?
         "evaluation": doc.get("evaluation"),
         "methods": {name: {metric: _per_run(doc, m, metric) for metric in SUMMARY_METRICS}
                     for name, m in doc["methods"].items()},
@@ -342,8 +344,28 @@ def _tasks_text(params: Sequence[Mapping[str, Any]]) -> str:
     return "; ".join(", ".join(f"{k} {show(v)}" for k, v in p.items()) for p in params)
 
 
-def format_summary_table(summary: Mapping[str, Any]) -> str:
-    """The README's results table (Markdown) from summary.json: mean ± std and the targets' ratios."""
+RUN_ONLY_KEYS = ("seed", "evaluation", "log_every")   # what a run may set without leaving its profile
+
+
+def as_shipped(entry: Mapping[str, Any], shipped: Mapping[str, Any]) -> bool:
+    """Whether a summary entry's runs used `shipped` (a profile's config as a dict) unchanged, up to the
+    learner seed, the evaluation episodes and the logging (RUN_ONLY_KEYS). An entry recorded without its
+    config (before summary.json kept it) is not."""
+    import json
+
+    config = entry.get("config")
+    if not isinstance(config, Mapping):
+        return False
+    ran, profile = (json.loads(json.dumps(c)) for c in (config, shipped))   # tuples and lists compare equal
+    for key in RUN_ONLY_KEYS:
+        ran.pop(key, None)
+        profile.pop(key, None)
+    return ran == profile
+
+
+def format_summary_table(summary: Mapping[str, Any], shipped: str | None = None) -> str:
+    """The README's results table (Markdown) from summary.json: mean ± std and the targets' ratios.
+    `shipped`: the profile the entries ran as shipped (the caller has selected them); their notes say so."""
     notes = []
     for family, entry in summary["families"].items():
         budget = ", ".join(f"{k} {v}" for k, v in (entry.get("budget") or {}).items())
@@ -352,8 +374,9 @@ def format_summary_table(summary: Mapping[str, Any]) -> str:
                                                           strict=False))
         tasks = _tasks_text([p for p in entry.get("tasks") or [] if isinstance(p, Mapping)])
         notes.append(f"- {family}: " + (f"tasks {tasks}; " if tasks else "")
-                     + f"profile `{entry.get('profile')}` with {budget or 'its own budget'}; "
-                     f"{ev.get('episodes')} evaluation episodes per cell from seed {ev.get('seed')}; "
+                     + (f"profile `{shipped}` as shipped ({budget}); " if shipped else
+                        f"profile `{entry.get('profile')}` with {budget or 'its own budget'}; ")
+                     + f"{ev.get('episodes')} evaluation episodes per cell from seed {ev.get('seed')}; "
                      f"runs (collection seed, learner seed): {runs}")
     lines = notes + ["", "| family | method | runs | final average | learned average | mean forgetting | BWT "
                              "| gap closed (95%) | vs oracle |",
