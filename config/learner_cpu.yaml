@@ -1,5 +1,6 @@
 # CuGRO learner, `cpu` profile (the default): the paper's architecture and optimiser with smaller widths
-# and step budgets sized for a CPU (timings and the sizing: docs/experiments/learner.md).
+# and step budgets sized for a CPU: one recipe for every family (the choice and its measurements:
+# docs/experiments/cpu-recipe.md).
 seed: 0
 max_tasks: 8
 # One intra-op thread: several learners or the pipeline's nodes share the cores (docs/experiments/performance.md).
@@ -10,21 +11,22 @@ behavior:
   net: {widths: [256, 128, 64], embed_dim: 64, fourier_features: 64, fourier_scale: 30.0}
   lr: 3.0e-4
   batch_size: 256
-  # Passes over real + pseudo rows, as the paper sizes it (600 there; docs/experiments/learner.md).
-  epochs: 120
+  # Passes over real + pseudo rows, as the paper sizes it (600 there); the multi-seed entries' budget (docs/experiments/quality.md).
+  epochs: 48
   grad_clip: 1.0
   # Ours: mu(a | s, k), the observation does not tell HalfCheetah-Vel's tasks apart (docs/learner.md).
   task_conditioned: true
   # The paper's last iterate (weight averaging, ours, left the final average level: docs/experiments/learner.md).
   ema: 0.0
-  # The paper's targets on replayed rows (distilling them, ours, did not lift the final average:
-  # docs/experiments/learner.md).
-  distill: false
+  # Ours: old tasks' targets from the frozen model, which keeps them better (docs/experiments/learner.md#distilling-the-replayed-rows).
+  distill: true
+  # Ours: the new task's real rows alone first, which learns the newest task better (docs/experiments/learner.md#the-newest-task-first).
+  newest_first_epochs: 48
 state:
   net: {widths: [256, 128, 64], embed_dim: 64, fourier_features: 64, fourier_scale: 30.0}
   lr: 3.0e-4
   batch_size: 256
-  steps: 12000
+  steps: 3000                 # the multi-seed entries' budget (docs/experiments/quality.md)
   grad_clip: 1.0
   train_on_final_task: false  # skipped on a sequence's known last task (benchmark, `cugro train --final`)
 critic:
@@ -32,8 +34,9 @@ critic:
   num_layers: 3
   lr: 1.0e-3
   batch_size: 256
-  steps: 10000
-  warm_steps: null            # ours: steps of every later task's warm critic; null = steps (docs/learner.md)
+  steps: 8000                 # Swimmer-Dir's first task needs it (docs/experiments/quality.md)
+  # Ours: a warm-started critic over-fits at the full budget (docs/experiments/close-tasks.md).
+  warm_steps: 4000
   distill_lambda: 1.0
   gamma: 0.99
   std_floor: 0.1

@@ -41,7 +41,8 @@ learner:
   ros__parameters:
     method: cugro
     config: cpu
-    config_overrides: ["behavior.epochs=200", "state.steps=3000", "critic.steps=3000", "evaluation.episodes=3"]
+    config_overrides: ["behavior.epochs=200", "state.steps=3000", "critic.steps=3000", "critic.warm_steps=1500",
+                       "evaluation.episodes=3"]   # warm critic: half the first task's steps, as the profile
     checkpoint_dir: runs/continual/checkpoints
     dataset_roots: [runs/continual/datasets]
     sequence_length: 3

@@ -34,7 +34,7 @@ learner:
     method: cugro
     config: cpu
     config_overrides: ["behavior.epochs=null", "behavior.steps=600", "state.steps=500", "critic.steps=800",
-                       "replay.steps=10", "evaluation.episodes=3"]   # epochs=null: as pipeline_default.yaml
+                       "critic.warm_steps=400", "replay.steps=10", "evaluation.episodes=3"]   # epochs=null: as pipeline_default.yaml
     checkpoint_dir: runs/continual/checkpoints
     dataset_roots: [runs/continual/datasets]
     sequence_length: 3
