@@ -104,5 +104,5 @@ def test_results_compare_and_summary_read_gzipped_files(tmp_path, capsys):
     assert read_json(tmp_path / "gz.json")["metrics"] == read_json(tmp_path / "plain.json")["metrics"]
 
     summary = _gzip(tmp_path / "summary.json.gz", read_json(RESULTS / "summary.json"))
-    assert cugro_main(["results-summary", "--summary", str(summary), "--readme", str(ROOT / "README.md"),
-                       "--check"]) == 0
+    assert cugro_main(["results-summary", "--summary", str(summary), "--shipped", "cpu",
+                       "--readme", str(ROOT / "README.md"), "--check"]) == 0
