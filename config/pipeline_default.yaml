@@ -41,10 +41,9 @@ recorder:
 learner:
   ros__parameters:
     method: cugro
-    config: cpu                 # config/learner_cpu.yaml, with a smaller step budget (behavior.epochs=null:
-                                # the profile sizes the behavior model in epochs; null makes behavior.steps count)
-    config_overrides: ["behavior.epochs=null", "behavior.steps=2500", "state.steps=2000", "critic.steps=2000",
-                       "critic.warm_steps=1000", "evaluation.episodes=5"]   # warm critic: half, as the profile
+    config: cpu                 # config/learner_cpu.yaml: its behaviour budget in epochs (48 + 48 newest-first:
+                                # about 7,500 steps over the 3 tasks here), smaller state and critic budgets
+    config_overrides: ["state.steps=2000", "critic.steps=2000", "critic.warm_steps=1000", "evaluation.episodes=5"]
     checkpoint_dir: runs/continual/checkpoints
     dataset_roots: [runs/continual/datasets]
     sequence_length: 3          # the last task skips the state model (learner_cpu: train_on_final_task false)

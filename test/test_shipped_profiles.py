@@ -49,10 +49,13 @@ def test_every_pipeline_profile_loads_with_its_learner_and_collector_settings(pa
     assert config.warmup_steps <= config.steps
 
 
-@pytest.mark.parametrize(("name", "budget"), [("default", (2500, 2000, 2000)), ("quick", (600, 500, 800))])
-def test_the_pipeline_budgets_are_the_steps_in_effect(name, budget):
-    """docs/pipeline.md's behavior/state/critic steps: with epochs null the steps size each phase whatever the
-    rows (the `cpu` profile's behavior.epochs would otherwise, 7,032 steps on a 5k-row task 2)."""
+@pytest.mark.parametrize(("name", "budget", "warm"),
+                         [("default", (2813, 2000, 2000), 1000), ("quick", (600, 500, 800), 400)])
+def test_the_pipeline_budgets_are_the_steps_in_effect(name, budget, warm):
+    """docs/pipeline.md's behavior/state/critic steps on task 2's 15k rows (real + pseudo), and the warm
+    critic's: `default` sizes the behaviour model in the `cpu` profile's epochs (48 of the union), `quick`
+    in steps (epochs null, so its steps count whatever the rows)."""
     c = learner_config(load_pipeline_profile(CONFIG / f"pipeline_{name}.yaml"))
     phases = (c.behavior, c.state, c.critic)
+    assert c.critic.warm_steps == warm
     assert tuple(steps_for(p.steps, p.epochs, 15_000, p.batch_size) for p in phases) == budget
