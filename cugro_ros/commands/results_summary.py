@@ -39,10 +39,11 @@ def run(args: argparse.Namespace) -> int:
                 return 2
             every = len(summary["families"])
             summary = {"families": {name: entry for name, entry in summary["families"].items()
-                                    if entry.get("profile") == args.shipped and as_shipped(entry, shipped)}}
-        table = format_summary_table(summary, args.shipped)
+                                    if as_shipped(entry, shipped)}}     # the config names its profile too
         if args.shipped is not None and not summary["families"]:
             table = f"No entry of the summary ({every}) has run profile `{args.shipped}` as shipped yet."
+        else:
+            table = format_summary_table(summary, args.shipped)
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         print(f"cugro results-summary: {path}: not a readable results summary ({type(exc).__name__}: {exc})",
               file=sys.stderr)
